@@ -1,0 +1,1 @@
+"""The arm: robot model, kinematics, rigid-body dynamics, modes, impacts, responses, map."""

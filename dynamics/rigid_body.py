@@ -1,0 +1,168 @@
+"""Rigid-link dynamics M(q) qdd + H(q, qd) + G(q) = tau (the paper's Eq. 1, 9, 10).
+
+Two independent derivations from the same kinematic description (`dynamics.kinematics.chain`):
+- numpy, batched: the recursive Newton-Euler algorithm in the base frame;
+- CasADi, symbolic: the Lagrangian, differentiated automatically (for the OCP).
+Tests hold both to Pinocchio.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from dynamics.kinematics import _as_poses, chain
+from dynamics.robot import RobotModel
+
+
+def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
+    """Newton-Euler inverse dynamics, world frame, shape (..., 3), [N m]."""
+    q = _as_poses(q)
+    qd = np.broadcast_to(_as_poses(qd, "qd"), q.shape)
+    qdd = np.broadcast_to(_as_poses(qdd, "qdd"), q.shape)
+    st = chain(robot, q)
+    lead = q.shape[:-1]
+    g = robot.gravity if with_gravity else 0.0
+    w = np.zeros(lead + (3,))
+    wd = np.zeros(lead + (3,))
+    acc = np.broadcast_to(np.array([0.0, 0.0, g]), lead + (3,))  # base accelerates up: gravity
+    prev = np.zeros(lead + (3,))
+    forces, moments = [], []
+    for i in range(3):
+        z, o = st.axis[..., i, :], st.origin[..., i, :]
+        d = o - prev
+        acc = acc + np.cross(wd, d) + np.cross(w, np.cross(w, d))
+        wd = wd + z * qdd[..., i, None] + np.cross(w, z * qd[..., i, None])
+        w = w + z * qd[..., i, None]
+        r = st.com[..., i, :] - o
+        acc_c = acc + np.cross(wd, r) + np.cross(w, np.cross(w, r))
+        rot = st.rotation[..., i, :, :]
+        inertia_w = rot @ robot.inertia[i] @ np.swapaxes(rot, -1, -2)
+        forces.append(robot.masses[i] * acc_c)
+        moments.append(
+            np.einsum("...ab,...b->...a", inertia_w, wd)
+            + np.cross(w, np.einsum("...ab,...b->...a", inertia_w, w))
+        )
+        prev = o
+    tau = np.empty(lead + (3,))
+    f_next = np.zeros(lead + (3,))
+    n_next = np.zeros(lead + (3,))
+    o_next = st.tool
+    for i in reversed(range(3)):
+        o = st.origin[..., i, :]
+        n = (
+            moments[i]
+            + np.cross(st.com[..., i, :] - o, forces[i])
+            + n_next
+            + np.cross(o_next - o, f_next)
+        )
+        f_next = forces[i] + f_next
+        n_next, o_next = n, o
+        tau[..., i] = np.einsum("...a,...a->...", st.axis[..., i, :], n)
+    return tau
+
+
+def inverse_dynamics(robot: RobotModel, q, qd, qdd) -> np.ndarray:
+    """tau = M qdd + H + G, shape (..., 3), [N m]; q [rad], qd [rad/s], qdd [rad/s^2]."""
+    return _rnea(robot, q, qd, qdd, with_gravity=True)
+
+
+def gravity(robot: RobotModel, q) -> np.ndarray:
+    """G(q), shape (..., 3), [N m]."""
+    q = _as_poses(q)
+    zero = np.zeros_like(q)
+    return _rnea(robot, q, zero, zero, with_gravity=True)
+
+
+def coriolis(robot: RobotModel, q, qd) -> np.ndarray:
+    """H(q, qd) = C(q, qd) qd, Coriolis and centrifugal, shape (..., 3), [N m]."""
+    q = _as_poses(q)
+    return _rnea(robot, q, qd, np.zeros_like(q), with_gravity=False)
+
+
+def mass_matrix(robot: RobotModel, q) -> np.ndarray:
+    """M(q), shape (..., 3, 3), [kg m^2]: column j is Newton-Euler with qdd = e_j, no gravity."""
+    q = _as_poses(q)
+    zero = np.zeros_like(q)
+    cols = [_rnea(robot, q, zero, np.broadcast_to(e, q.shape), False) for e in np.eye(3)]
+    m = np.stack(cols, axis=-1)
+    return 0.5 * (m + np.swapaxes(m, -1, -2))  # exact up to rounding; make it exactly symmetric
+
+
+# -- CasADi: the Lagrangian ------------------------------------------------------------------
+
+
+def _ca_rotation(axis: np.ndarray, angle) -> ca.SX:
+    k = ca.DM([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return ca.DM.eye(3) + ca.sin(angle) * k + (1 - ca.cos(angle)) * (k @ k)
+
+
+@dataclass(frozen=True)
+class CasadiDynamics:
+    """CasADi Functions of one pose (column vectors of 3); call them on DM, SX or MX.
+
+    fk(q) -> p; jacobian(q) -> J; mass_matrix(q) -> M; coriolis(q, qd) -> H; gravity(q) -> G;
+    inverse_dynamics(q, qd, qdd) -> tau. Units as the numpy versions.
+    """
+
+    fk: ca.Function
+    jacobian: ca.Function
+    mass_matrix: ca.Function
+    coriolis: ca.Function
+    gravity: ca.Function
+    inverse_dynamics: ca.Function
+
+
+def casadi_dynamics(robot: RobotModel) -> CasadiDynamics:
+    """Derive M, H, G from the kinetic and potential energy with automatic differentiation."""
+    return _casadi_cached(_RobotKey(robot))
+
+
+class _RobotKey:
+    """Hashable wrapper so the symbolic derivation runs once per distinct robot."""
+
+    def __init__(self, robot: RobotModel):
+        self.robot = robot
+        self._key = repr(robot.to_dict())
+
+    def __hash__(self):
+        return hash(self._key)
+
+    def __eq__(self, other):
+        return isinstance(other, _RobotKey) and self._key == other._key
+
+
+@lru_cache(maxsize=8)
+def _casadi_cached(key: _RobotKey) -> CasadiDynamics:
+    robot = key.robot
+    q, qd, qdd = ca.SX.sym("q", 3), ca.SX.sym("qd", 3), ca.SX.sym("qdd", 3)
+    rot = ca.SX.eye(3)
+    pos = ca.SX.zeros(3)
+    omega = ca.SX.zeros(3)
+    kinetic, potential = 0, 0
+    for i in range(3):
+        pos = pos + rot @ robot.joint_offsets[i]
+        omega = omega + (rot @ robot.joint_axes[i]) * qd[i]
+        rot = rot @ _ca_rotation(robot.joint_axes[i], q[i])
+        com = pos + rot @ robot.com[i]
+        v_com = ca.jtimes(com, q, qd)
+        w_body = rot.T @ omega
+        kinetic += 0.5 * robot.masses[i] * ca.dot(v_com, v_com)
+        kinetic += 0.5 * ca.dot(w_body, ca.DM(robot.inertia[i]) @ w_body)
+        potential += robot.masses[i] * robot.gravity * com[2]
+    tool = pos + rot @ robot.tool_offset
+    m = ca.hessian(kinetic, qd)[0]
+    h = ca.jtimes(m @ qd, q, qd) - ca.gradient(kinetic, q)
+    g = ca.gradient(potential, q)
+    m, h, g = ca.simplify(m), ca.simplify(h), ca.simplify(g)
+    return CasadiDynamics(
+        fk=ca.Function("fk", [q], [tool]),
+        jacobian=ca.Function("jacobian", [q], [ca.jacobian(tool, q)]),
+        mass_matrix=ca.Function("mass_matrix", [q], [m]),
+        coriolis=ca.Function("coriolis", [q, qd], [h]),
+        gravity=ca.Function("gravity", [q], [g]),
+        inverse_dynamics=ca.Function("inverse_dynamics", [q, qd, qdd], [m @ qdd + h + g]),
+    )
