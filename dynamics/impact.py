@@ -73,8 +73,11 @@ class Gun:
             bad("blows", self.blows, "an integer in [1, 10000]")
         object.__setattr__(self, "blows", int(self.blows))
         if self.pulse_width_s >= 1.0 / self.frequency_hz:
-            bad("pulse_width_s", self.pulse_width_s,
-                f"shorter than one blow period (1/frequency_hz = {1 / self.frequency_hz:g} s)")
+            bad(
+                "pulse_width_s",
+                self.pulse_width_s,
+                f"shorter than one blow period (1/frequency_hz = {1 / self.frequency_hz:g} s)",
+            )
         z = self.damping_ratio
         if not (isinstance(z, int | float) and math.isfinite(z) and 0 <= z < 1):
             bad("damping_ratio", z, "in [0, 1)")

@@ -24,9 +24,7 @@ def axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
     axis : ndarray, shape (3,); angle : ndarray, shape (...), [rad] -> shape (..., 3, 3)
     """
-    k = np.array(
-        [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]]
-    )
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
     s = np.sin(angle)[..., None, None]
     c = np.cos(angle)[..., None, None]
     return np.eye(3) + s * k + (1.0 - c) * (k @ k)
@@ -106,6 +104,7 @@ def jacobian_dot(robot: RobotModel, q, qd) -> np.ndarray:
     st = chain(robot, q)
     ang = np.cumsum(st.axis * qd[..., :, None], axis=-2)  # w_i, angular velocity of link i
     ang_parent = np.concatenate([np.zeros_like(ang[..., :1, :]), ang[..., :-1, :]], axis=-2)
+
     # velocity of each joint origin and of the tool: sum over the joints before it
     def point_velocity(point, upto):
         v = np.zeros_like(point)
@@ -186,8 +185,12 @@ def ik(robot: RobotModel, p, q1_ref: float = 0.0) -> IKSolution:
             f"point {first.tolist()} m is out of reach: its distance from the shoulder must lie "
             f"in [{inner:g}, {outer:g}] m ({bad.size} point(s) out of reach)",
             [
-                {"index": int(i), "point": pts[i].tolist(), "reach_m": [inner, outer],
-                 "distance_m": float(np.linalg.norm(pts[i] - shoulder))}
+                {
+                    "index": int(i),
+                    "point": pts[i].tolist(),
+                    "reach_m": [inner, outer],
+                    "distance_m": float(np.linalg.norm(pts[i] - shoulder)),
+                }
                 for i in bad
             ],
         )

@@ -1,0 +1,101 @@
+"""The paper's method, kept as the reference: integrate Eq. 15 numerically with RK45.
+
+scipy's solve_ivp(method="RK45") is MATLAB's ode45. It costs about a second a pose, so it only
+checks the exact response (tests, bench), never builds maps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import minimize_scalar
+
+from dynamics.impact import Gun
+from dynamics.kinematics import jacobian
+from dynamics.modal import modal_analysis
+from dynamics.rigid_body import mass_matrix
+from dynamics.robot import RobotModel
+
+
+def damping_matrix(mass: np.ndarray, shapes: np.ndarray, omega: np.ndarray, zeta: float):
+    """Modal damping C = M Phi diag(2 zeta w) Phi^T M, shape (3, 3), [N m s/rad]."""
+    return mass @ shapes @ np.diag(2 * zeta * omega) @ shapes.T @ mass
+
+
+def rk45_impact_response(
+    robot: RobotModel,
+    q,
+    gun: Gun | None = None,
+    direction=None,
+    rtol: float = 1e-9,
+    atol: float = 1e-12,
+    fine_dt: float = 1e-5,
+):
+    """Peak |delta_j| (3,) [rad] and peak tip deflection [m] at one pose q (3,), by RK45.
+
+    Integrates each pulse and each gap between pulses separately (no step across the force's
+    kinks), max step w/10, then takes the peak of the dense output on a fine grid refined by
+    a bounded scalar search.
+    """
+    gun = gun or Gun()
+    q = np.asarray(q, dtype=float).reshape(1, 3)
+    e = gun.push_direction() if direction is None else np.asarray(direction, dtype=float)
+    m = mass_matrix(robot, q)[0]
+    jac = jacobian(robot, q)[0]
+    modes = modal_analysis(robot, q)
+    c = damping_matrix(m, modes.shapes[0], modes.omega[0], gun.damping_ratio)
+    k = np.diag(robot.stiffness)
+    minv = np.linalg.inv(m)
+    load = jac.T @ e
+
+    def rhs(t, y):
+        f = gun.force(t)
+        return np.concatenate([y[3:], minv @ (load * f - c @ y[3:] - k @ y[:3])])
+
+    edges = sorted(
+        {0.0, gun.duration_s}
+        | {n * gun.period_s for n in range(gun.blows)}
+        | {n * gun.period_s + gun.pulse_width_s for n in range(gun.blows)}
+    )
+    y0 = np.zeros(6)
+    pieces = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        sol = solve_ivp(
+            rhs,
+            (a, b),
+            y0,
+            method="RK45",
+            rtol=rtol,
+            atol=atol,
+            max_step=gun.pulse_width_s / 10,
+            dense_output=True,
+        )
+        pieces.append((a, b, sol.sol))
+        y0 = sol.y[:, -1]
+
+    def joint_and_tip(t):
+        for a, b, s in pieces:
+            if a <= t <= b:
+                d = s(t)[:3]
+                return np.concatenate([np.abs(d), [np.linalg.norm(jac @ d)]])
+        raise ValueError(t)
+
+    peaks = np.zeros(4)
+    for a, b, s in pieces:
+        tt = np.linspace(a, b, max(3, int(np.ceil((b - a) / fine_dt)) + 1))
+        d = s(tt)[:3]
+        vals = np.vstack([np.abs(d), np.linalg.norm(jac @ d, axis=0)])
+        for i in range(4):
+            j = int(np.argmax(vals[i]))
+            best = vals[i, j]
+            lo, hi = tt[max(j - 1, 0)], tt[min(j + 1, tt.size - 1)]
+            if hi > lo:
+                r = minimize_scalar(
+                    lambda x, i=i: -joint_and_tip(x)[i],
+                    bounds=(lo, hi),
+                    method="bounded",
+                    options={"xatol": 1e-12},
+                )
+                best = max(best, -r.fun)
+            peaks[i] = max(peaks[i], best)
+    return peaks[:3], peaks[3]
