@@ -1,0 +1,1 @@
+"""The service: FastAPI app, settings, plan store, pictures and the command line."""
