@@ -37,7 +37,7 @@ def _positive(arr: np.ndarray, name: str) -> None:
     if bad.size:
         j = int(bad[0])
         raise InvalidParameterError(
-            f"{name}[{j}] must be > 0, got {arr[j]!r}",
+            f"{name}[{j}] must be > 0, got {float(arr[j])!r}",
             [{"field": name, "index": j, "value": float(arr[j])}],
         )
 
