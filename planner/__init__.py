@@ -1,0 +1,1 @@
+"""Holes -> order -> motions -> one validated trajectory."""

@@ -1,0 +1,33 @@
+"""The planner's errors: the core's typed errors plus the ones only holes and plans raise."""
+
+from __future__ import annotations
+
+from dynamics.errors import (
+    InfeasibleMotionError,
+    InvalidParameterError,
+    LimitViolation,
+    RivetplanError,
+    UnreachableError,
+)
+
+__all__ = [
+    "InfeasibleMotionError",
+    "InvalidParameterError",
+    "LimitViolation",
+    "PatternError",
+    "RivetplanError",
+    "TooLargeError",
+    "UnreachableError",
+]
+
+
+class PatternError(InvalidParameterError):
+    """A hole pattern is malformed; details name the hole (id or index) and the field."""
+
+    code = "invalid_request"
+
+
+class TooLargeError(RivetplanError):
+    """More holes (or bytes) than the configured maximum."""
+
+    code = "too_large"
