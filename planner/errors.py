@@ -15,6 +15,7 @@ __all__ = [
     "InvalidParameterError",
     "LimitViolation",
     "PatternError",
+    "PlanTimeoutError",
     "RivetplanError",
     "TooLargeError",
     "UnreachableError",
@@ -31,3 +32,9 @@ class TooLargeError(RivetplanError):
     """More holes (or bytes) than the configured maximum."""
 
     code = "too_large"
+
+
+class PlanTimeoutError(RivetplanError):
+    """A plan ran past its time limit."""
+
+    code = "timeout"

@@ -1,0 +1,231 @@
+"""One plan's time-sampled trajectory: every channel of API.md, at any rate.
+
+A plan is a sequence of segments on one clock: a move between holes (phase "move", hole -1),
+then at each hole a dwell (phase "rivet", hole = its index in the order): the arm holds the
+hole's configuration while any residual vibration of the move decays below the firing
+tolerance and the gun's blow train runs. Channels:
+  q, qd, qdd [rad, rad/s, rad/s^2]; tau_rigid = M qdd + H + G, tau_gravity = G,
+  tau_impact = J^T e F(t) (zero while moving), tau_total = tau_rigid + tau_impact [N m];
+  deflection [rad]: the flexible joints' lag, carried continuously from segment to segment --
+  the motion-induced response while moving (modes at the move's target, MODEL.md), the impact
+  response plus the decaying residual while riveting.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dynamics.impact import Gun
+from dynamics.kinematics import jacobian
+from dynamics.response import (
+    TargetModes,
+    free_vibration,
+    impact_deflection,
+    motion_modal_history,
+    target_modes,
+)
+from dynamics.rigid_body import gravity, inverse_dynamics
+from dynamics.robot import RobotModel
+from planner.errors import InvalidParameterError
+
+JOINT_NAMES = ("j1", "j2", "j3")
+MIN_RATE_HZ, MAX_RATE_HZ = 10.0, 1000.0
+PHASES = ("move", "rivet")
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A plan sampled on one clock; n samples, every array's first axis n.
+
+    t : (n,) [s]; q, qd, qdd : (n, 3) [rad, rad/s, rad/s^2]; tau_rigid, tau_gravity,
+    tau_impact, tau_total : (n, 3) [N m]; deflection : (n, 3) [rad];
+    phase : (n,) str, "move" or "rivet"; hole : (n,) int, index into the order or -1
+    rate_hz : float, [Hz]
+    """
+
+    rate_hz: float
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau_rigid: np.ndarray
+    tau_gravity: np.ndarray
+    tau_impact: np.ndarray
+    tau_total: np.ndarray
+    deflection: np.ndarray
+    phase: np.ndarray
+    hole: np.ndarray
+    joint_names: tuple[str, ...] = JOINT_NAMES
+
+    CHANNELS = (
+        "q",
+        "qd",
+        "qdd",
+        "tau_rigid",
+        "tau_gravity",
+        "tau_impact",
+        "tau_total",
+        "deflection",
+    )
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+
+@dataclass(frozen=True, eq=False)
+class MoveSegment:
+    """A move from rest to rest; `move` has .duration [s] and .evaluate(t) -> q, qd, qdd, jerk."""
+
+    t0: float
+    move: object
+    target: TargetModes
+
+    @property
+    def duration(self) -> float:
+        return float(self.move.duration)
+
+
+@dataclass(frozen=True, eq=False)
+class DwellSegment:
+    """The arm holds q at hole `hole`: wait `settle_s`, then the gun's blow train along e.
+
+    q : (3,) [rad]; e : (3,) unit push direction; gun : Gun
+    """
+
+    t0: float
+    hole: int
+    q: np.ndarray
+    e: np.ndarray
+    gun: Gun
+    settle_s: float
+    target: TargetModes
+
+    @property
+    def fire_s(self) -> float:
+        """Clock time of the first blow, [s]."""
+        return self.t0 + self.settle_s
+
+    @property
+    def duration(self) -> float:
+        return self.settle_s + self.gun.duration_s
+
+
+def check_rate(rate_hz) -> float:
+    if (
+        isinstance(rate_hz, bool)
+        or not isinstance(rate_hz, int | float)
+        or not (MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ)
+    ):
+        raise InvalidParameterError(
+            f"rate_hz must be in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}], got {rate_hz!r}",
+            [{"field": "rate_hz", "value": rate_hz}],
+        )
+    return float(rate_hz)
+
+
+def _modal_to_joint(tm: TargetModes, eta, eta_dot):
+    return eta @ tm.shapes.T, eta_dot @ tm.shapes.T
+
+
+def _joint_to_modal(tm: TargetModes, delta, delta_dot):
+    p = tm.participation  # Phi^T M: eta = Phi^T M delta for mass-normalised modes
+    return p @ delta, p @ delta_dot
+
+
+@dataclass(frozen=True, eq=False)
+class PlanTrajectory:
+    """The segments of a plan; `sample(rate_hz)` gives the Trajectory value.
+
+    zeta : float -- modal damping of the deflection channel
+    """
+
+    robot: RobotModel
+    segments: tuple
+    zeta: float
+
+    @property
+    def duration(self) -> float:
+        last = self.segments[-1]
+        return last.t0 + last.duration if self.segments else 0.0
+
+    def sample(self, rate_hz: float = 250.0) -> Trajectory:
+        """Every channel at `rate_hz` (10 to 1000 Hz), from 0 to the end inclusive."""
+        rate_hz = check_rate(rate_hz)
+        total = self.duration
+        n = int(math.floor(total * rate_hz + 1e-9)) + 1
+        t = np.arange(n) / rate_hz
+        if t[-1] < total - 1e-12:
+            t = np.append(t, total)
+        q, qd, qdd = (np.zeros((t.size, 3)) for _ in range(3))
+        tau_imp, defl = np.zeros((t.size, 3)), np.zeros((t.size, 3))
+        phase = np.full(t.size, "move", dtype=object)
+        hole = np.full(t.size, -1, dtype=int)
+        starts = np.array([s.t0 for s in self.segments])
+        seg_of = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.segments) - 1)
+        state_d = np.zeros(3)
+        state_dd = np.zeros(3)
+        for k, seg in enumerate(self.segments):
+            sel = np.flatnonzero(seg_of == k)
+            tt = t[sel] - seg.t0
+            # carry the joints' deflection across the boundary into this segment's modes
+            eta0, etad0 = _joint_to_modal(seg.target, state_d, state_dd)
+            tm = seg.target
+            sigma, wd = self.zeta * tm.omega, tm.omega * math.sqrt(1 - self.zeta**2)
+            if isinstance(seg, MoveSegment):
+                grid = np.unique(np.r_[0.0, tt, seg.duration])
+                mq, mqd, mqdd, _ = seg.move.evaluate(grid)
+                knots = getattr(seg.move, "knots", None)
+                fine = grid if knots is None else np.unique(np.r_[grid, np.asarray(knots)])
+                _, _, fqdd, _ = seg.move.evaluate(fine)
+                eta, etad = motion_modal_history(tm, self.zeta, fine, fqdd)
+                fx, fv = free_vibration(eta0, etad0, tm.omega, sigma, wd, fine[:, None])
+                eta, etad = eta + fx, etad + fv
+                pos = np.searchsorted(fine, tt)
+                q[sel], qd[sel], qdd[sel] = (a[np.searchsorted(grid, tt)] for a in (mq, mqd, mqdd))
+                defl[sel] = eta[pos] @ tm.shapes.T
+                state_d, state_dd = _modal_to_joint(tm, eta[-1], etad[-1])
+            else:
+                q[sel] = seg.q
+                phase[sel] = "rivet"
+                hole[sel] = seg.hole
+                fx, fv = free_vibration(eta0, etad0, tm.omega, sigma, wd, tt[:, None])
+                blow_t = tt - seg.settle_s
+                firing = blow_t >= 0
+                d_imp = np.zeros((tt.size, 3))
+                if firing.any():
+                    d_imp[firing], _, _ = impact_deflection(
+                        self.robot, seg.q, blow_t[firing], seg.gun, seg.e
+                    )
+                    jac = jacobian(self.robot, seg.q)
+                    tau_imp[sel[firing]] = np.outer(seg.gun.force(blow_t[firing]), jac.T @ seg.e)
+                defl[sel] = fx @ tm.shapes.T + d_imp
+                # state at the segment's end: free decay plus the impact ringing
+                ex, ev = free_vibration(eta0, etad0, tm.omega, sigma, wd, seg.duration)
+                dd, ddv, _ = impact_deflection(
+                    self.robot, seg.q, np.array([seg.gun.duration_s]), seg.gun, seg.e
+                )
+                state_d = ex @ tm.shapes.T + dd[0]
+                state_dd = ev @ tm.shapes.T + ddv[0]
+        tau_rigid = inverse_dynamics(self.robot, q, qd, qdd)
+        return Trajectory(
+            rate_hz=rate_hz,
+            t=t,
+            q=q,
+            qd=qd,
+            qdd=qdd,
+            tau_rigid=tau_rigid,
+            tau_gravity=gravity(self.robot, q),
+            tau_impact=tau_imp,
+            tau_total=tau_rigid + tau_imp,
+            deflection=defl,
+            phase=phase.astype(str),
+            hole=hole,
+        )
+
+
+def dwell_target(robot: RobotModel, q) -> TargetModes:
+    """Modes at a hole's configuration q (3,) [rad]."""
+    return target_modes(robot, q)
