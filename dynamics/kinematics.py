@@ -19,6 +19,14 @@ BRANCHES = ("front_up", "front_down", "back_up", "back_down")
 AXIS_TOLERANCE = 1e-9  # [m] a point closer than this to the joint-1 axis is "on" it
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis, shape (..., 3); np.cross without its per-call overhead
+    (it dominates for the small stacks of single-pose calls)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotation matrices about a fixed unit axis (Rodrigues).
 
@@ -89,7 +97,7 @@ def fk(robot: RobotModel, q) -> np.ndarray:
 def jacobian(robot: RobotModel, q) -> np.ndarray:
     """Linear Jacobian of the tool point (Eq. 7), shape (..., 3, 3): column j = z_j x (p - o_j)."""
     st = chain(robot, q)
-    cols = np.cross(st.axis, st.tool[..., None, :] - st.origin)  # (..., joint, xyz)
+    cols = cross(st.axis, st.tool[..., None, :] - st.origin)  # (..., joint, xyz)
     return np.swapaxes(cols, -1, -2)
 
 
@@ -109,7 +117,7 @@ def jacobian_dot(robot: RobotModel, q, qd) -> np.ndarray:
     def point_velocity(point, upto):
         v = np.zeros_like(point)
         for j in range(upto):
-            v = v + np.cross(st.axis[..., j, :], point - st.origin[..., j, :]) * qd[..., j, None]
+            v = v + cross(st.axis[..., j, :], point - st.origin[..., j, :]) * qd[..., j, None]
         return v
 
     tool_v = point_velocity(st.tool, 3)
@@ -117,8 +125,8 @@ def jacobian_dot(robot: RobotModel, q, qd) -> np.ndarray:
     for j in range(3):
         rel = st.tool - st.origin[..., j, :]
         rel_v = tool_v - point_velocity(st.origin[..., j, :], j)
-        zdot = np.cross(ang_parent[..., j, :], st.axis[..., j, :])
-        cols.append(np.cross(zdot, rel) + np.cross(st.axis[..., j, :], rel_v))
+        zdot = cross(ang_parent[..., j, :], st.axis[..., j, :])
+        cols.append(cross(zdot, rel) + cross(st.axis[..., j, :], rel_v))
     return np.stack(cols, axis=-1)
 
 

@@ -23,7 +23,7 @@ from scipy.signal import lfilter
 
 from dynamics.impact import Gun
 from dynamics.kinematics import _as_poses, jacobian
-from dynamics.modal import Modes, modal_analysis
+from dynamics.modal import Modes, generalized_modes, modal_analysis
 from dynamics.rigid_body import mass_matrix
 from dynamics.robot import RobotModel
 
@@ -314,6 +314,22 @@ def impact_deflection(robot: RobotModel, q, t, gun: Gun | None = None, direction
     return x[0] @ out[:3].T, v[0] @ out[:3].T, x[0] @ out[3:].T
 
 
+def impact_end_state(robot: RobotModel, q, gun: Gun, direction) -> tuple[np.ndarray, np.ndarray]:
+    """Joint deflection and its rate when a rivet's response window ends, batched.
+
+    q : ndarray, shape (n, 3), [rad]; direction : ndarray, shape (n, 3) or (3,)
+    -> delta (n, 3) [rad], delta_dot (n, 3) [rad/s] at t = N/f
+    """
+    q = np.atleast_2d(_as_poses(q))
+    e = np.broadcast_to(np.asarray(direction, dtype=float), q.shape)
+    modes = modal_analysis(robot, q)
+    train = BlowTrain(modes.omega, gun.damping_ratio, gun)
+    out = _outputs(robot, q, modes, e, gun.force_n)
+    x, v, _ = train.state(np.full((q.shape[0], 1), gun.duration_s))
+    return (np.einsum("njp,np->nj", out[:, :3], x[:, 0]),
+            np.einsum("njp,np->nj", out[:, :3], v[:, 0]))
+
+
 # -- motion-induced vibration ------------------------------------------------------------------
 
 
@@ -387,10 +403,17 @@ class TargetModes:
 
 def target_modes(robot: RobotModel, q_target) -> TargetModes:
     """Modes, mass matrix and Jacobian at one target pose q_target, shape (3,), [rad]."""
-    q = np.asarray(q_target, dtype=float).reshape(1, 3)
-    modes = modal_analysis(robot, q)
-    return TargetModes(
-        modes.omega[0], modes.shapes[0], mass_matrix(robot, q)[0], jacobian(robot, q)[0]
+    return target_modes_batch(robot, np.asarray(q_target, dtype=float).reshape(1, 3))[0]
+
+
+def target_modes_batch(robot: RobotModel, q) -> tuple[TargetModes, ...]:
+    """`target_modes` of every pose of q, shape (n, 3), [rad], in one batched pass."""
+    q = np.atleast_2d(_as_poses(q))
+    mass = mass_matrix(robot, q)
+    modes = generalized_modes(mass, robot.stiffness)
+    jac = jacobian(robot, q)
+    return tuple(
+        TargetModes(modes.omega[i], modes.shapes[i], mass[i], jac[i]) for i in range(q.shape[0])
     )
 
 

@@ -14,7 +14,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from dynamics.kinematics import _as_poses, chain
+from dynamics.kinematics import _as_poses, chain, cross
 from dynamics.robot import RobotModel
 
 
@@ -34,17 +34,17 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
     for i in range(3):
         z, o = st.axis[..., i, :], st.origin[..., i, :]
         d = o - prev
-        acc = acc + np.cross(wd, d) + np.cross(w, np.cross(w, d))
-        wd = wd + z * qdd[..., i, None] + np.cross(w, z * qd[..., i, None])
+        acc = acc + cross(wd, d) + cross(w, cross(w, d))
+        wd = wd + z * qdd[..., i, None] + cross(w, z * qd[..., i, None])
         w = w + z * qd[..., i, None]
         r = st.com[..., i, :] - o
-        acc_c = acc + np.cross(wd, r) + np.cross(w, np.cross(w, r))
+        acc_c = acc + cross(wd, r) + cross(w, cross(w, r))
         rot = st.rotation[..., i, :, :]
         inertia_w = rot @ robot.inertia[i] @ np.swapaxes(rot, -1, -2)
         forces.append(robot.masses[i] * acc_c)
         moments.append(
             np.einsum("...ab,...b->...a", inertia_w, wd)
-            + np.cross(w, np.einsum("...ab,...b->...a", inertia_w, w))
+            + cross(w, np.einsum("...ab,...b->...a", inertia_w, w))
         )
         prev = o
     tau = np.empty(lead + (3,))
@@ -55,9 +55,9 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
         o = st.origin[..., i, :]
         n = (
             moments[i]
-            + np.cross(st.com[..., i, :] - o, forces[i])
+            + cross(st.com[..., i, :] - o, forces[i])
             + n_next
-            + np.cross(o_next - o, f_next)
+            + cross(o_next - o, f_next)
         )
         f_next = forces[i] + f_next
         n_next, o_next = n, o
@@ -86,9 +86,10 @@ def coriolis(robot: RobotModel, q, qd) -> np.ndarray:
 def mass_matrix(robot: RobotModel, q) -> np.ndarray:
     """M(q), shape (..., 3, 3), [kg m^2]: column j is Newton-Euler with qdd = e_j, no gravity."""
     q = _as_poses(q)
-    zero = np.zeros_like(q)
-    cols = [_rnea(robot, q, zero, np.broadcast_to(e, q.shape), False) for e in np.eye(3)]
-    m = np.stack(cols, axis=-1)
+    lead = q.shape[:-1]
+    q3 = np.broadcast_to(q[..., None, :], lead + (3, 3))  # one Newton-Euler pass, 3 columns
+    unit = np.broadcast_to(np.eye(3), lead + (3, 3))
+    m = np.swapaxes(_rnea(robot, q3, np.zeros_like(q3), unit, False), -1, -2)
     return 0.5 * (m + np.swapaxes(m, -1, -2))  # exact up to rounding; make it exactly symmetric
 
 
