@@ -1,0 +1,188 @@
+"""`rivetplan map`: build, describe, picture and interpret the vibration map.
+
+rivetplan map build --step-deg 10 [gun options] --out FILE
+rivetplan map info FILE
+rivetplan map slice --theta1-deg 90 --quantity peak_tip_deflection --out slice.png
+rivetplan map findings
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dynamics.findings import format_findings, paper_findings
+from dynamics.impact import Gun
+from dynamics.robot import paper_robot
+from dynamics.vibration_map import (
+    DEFAULT_STEP_DEG,
+    FIELDS,
+    MapGrid,
+    VibrationMap,
+    build_map,
+    default_map,
+)
+
+GUN_OPTIONS = (  # (flag, Gun field, type, help)
+    ("--force-n", "force_n", float, "peak force of each blow [N] (default 1300)"),
+    ("--frequency-hz", "frequency_hz", float, "blow rate [Hz] (default 30)"),
+    ("--blows", "blows", int, "blows per rivet (default 20)"),
+    ("--pulse-width-s", "pulse_width_s", float, "half-sine pulse width [s] (default 0.002)"),
+    ("--damping-ratio", "damping_ratio", float, "modal damping ratio (default 0.02)"),
+)
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("map", help="the vibration map: build, info, slice, findings")
+    sub = parser.add_subparsers(dest="map_command", required=True)
+
+    build = sub.add_parser("build", help="search the workspace and write a map file")
+    build.add_argument(
+        "--step-deg",
+        type=float,
+        default=DEFAULT_STEP_DEG,
+        help="grid step of every joint [deg], dividing 360 (default 10)",
+    )
+    for flag, _, kind, text in GUN_OPTIONS:
+        build.add_argument(flag, type=kind, default=None, help=text)
+    build.add_argument(
+        "--direction",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        help="unit push direction in the base frame (default 1 0 0)",
+    )
+    build.add_argument(
+        "--workers", type=int, default=None, help="processes (default: every core for large grids)"
+    )
+    build.add_argument("--no-progress", action="store_true", help="no progress bar")
+    build.add_argument("--out", type=Path, required=True, help="map file to write (.npz)")
+    build.set_defaults(run=run_build)
+
+    info = sub.add_parser("info", help="what a map file holds")
+    info.add_argument("file", type=Path)
+    info.set_defaults(run=run_info)
+
+    slice_ = sub.add_parser("slice", help="heat map of one quantity at a fixed theta1 (PNG)")
+    slice_.add_argument("--theta1-deg", type=float, required=True, help="joint-1 angle [deg]")
+    slice_.add_argument("--quantity", choices=tuple(FIELDS), default="peak_tip_deflection")
+    slice_.add_argument("--map", type=Path, default=None, help="map file (default: shipped)")
+    slice_.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    slice_.set_defaults(run=run_slice)
+
+    findings = sub.add_parser("findings", help="the paper's findings, checked on the map")
+    findings.add_argument("--map", type=Path, default=None, help="map file (default: shipped)")
+    findings.add_argument("--moves", type=int, default=20, help="moves for finding (i)")
+    findings.add_argument("--seed", type=int, default=0)
+    findings.set_defaults(run=run_findings)
+
+
+class ProgressBar:
+    """A one-line text progress bar with the elapsed time, on a stream (stderr)."""
+
+    def __init__(self, stream=None, width: int = 30, every_s: float = 0.1):
+        self.stream = stream or sys.stderr
+        self.width = width
+        self.every_s = every_s
+        self.start = time.perf_counter()
+        self.last = -1.0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if done < total and now - self.last < self.every_s:
+            return
+        self.last = now
+        frac = done / total if total else 1.0
+        bar = "#" * int(round(self.width * frac))
+        self.stream.write(
+            f"\r[{bar:<{self.width}}] {100 * frac:5.1f}%  {done}/{total} poses  "
+            f"{now - self.start:6.2f} s"
+        )
+        self.stream.flush()
+
+    def close(self) -> None:
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def _gun(args) -> Gun:
+    given = {field: getattr(args, field) for _, field, _, _ in GUN_OPTIONS}
+    given = {k: v for k, v in given.items() if v is not None}
+    if args.direction is not None:
+        given["direction"] = np.array(args.direction)
+    return Gun(**given)
+
+
+def _load(path: Path | None) -> VibrationMap:
+    return default_map() if path is None else VibrationMap.load(path)
+
+
+def run_build(args) -> int:
+    grid = MapGrid.from_step_deg(args.step_deg)
+    gun = _gun(args)
+    bar = None if args.no_progress else ProgressBar()
+    start = time.perf_counter()
+    vmap = build_map(paper_robot(), gun, grid, workers=args.workers, progress=bar)
+    if bar is not None:
+        bar.close()
+    vmap.save(args.out)
+    elapsed = time.perf_counter() - start
+    print(
+        f"built {grid.n_poses} poses ({' x '.join(map(str, grid.counts))}, step "
+        f"{args.step_deg:g} deg) in {vmap.build_seconds:.2f} s; wrote {args.out} "
+        f"({args.out.stat().st_size / 1e6:.2f} MB) after {elapsed:.2f} s"
+    )
+    return 0
+
+
+def run_info(args) -> int:
+    vmap = VibrationMap.load(args.file)
+    meta = vmap.metadata
+    g = meta["gun"]
+    r = meta["robot"]
+    print(f"file:      {args.file} ({args.file.stat().st_size / 1e6:.2f} MB)")
+    print(f"format:    rivetplan.vibration_map, version {vmap.format_version}")
+    print(
+        f"software:  rivetplan {vmap.software_version}, built {vmap.built_at} "
+        f"in {vmap.build_seconds:.2f} s"
+    )
+    print(
+        f"robot:     {r['name']}: masses {r['masses']} kg, lengths {r['lengths']} m, "
+        f"stiffness {r['stiffness']} N m/rad"
+    )
+    print(
+        f"gun:       {g['force_n']:g} N along {meta['push_direction']} "
+        f"(direction {'given' if g['direction'] is not None else 'default'}), "
+        f"{g['blows']} blows at {g['frequency_hz']:g} Hz, {g['pulse_width_s']:g} s pulses, "
+        f"damping ratio {g['damping_ratio']:g}"
+    )
+    counts = vmap.grid.counts
+    print(
+        f"grid:      {' x '.join(map(str, counts))} = {vmap.grid.n_poses} poses, step "
+        f"{' / '.join(f'{s:g}' for s in vmap.grid.step_deg)} deg, over [0, 360) deg"
+    )
+    stats = vmap.statistics()
+    print("statistics over the grid poses (percentiles):")
+    print(f"  {'quantity':<22}{'unit':>6}" + "".join(f"{p:>10g}%" for p in stats.percentiles))
+    for name, (_, _, unit, _) in FIELDS.items():
+        row = "".join(f"{v:>11.4g}" for v in stats.values[name])
+        print(f"  {name:<22}{unit:>6}{row}")
+    return 0
+
+
+def run_slice(args) -> int:
+    from app.plots import map_slice_png
+
+    png = map_slice_png(_load(args.map), args.theta1_deg, args.quantity)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_bytes(png)
+    print(f"wrote {args.out}: {args.quantity} at theta1 = {args.theta1_deg:g} deg")
+    return 0
+
+
+def run_findings(args) -> int:
+    print(format_findings(paper_findings(_load(args.map), n_moves=args.moves, seed=args.seed)))
+    return 0
