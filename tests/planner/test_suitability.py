@@ -88,3 +88,25 @@ def test_examples_hold_every_class():
         pat = pattern_from_dict(json.loads((EXAMPLES / name).read_text()))
         seen |= {v.cls for v in assess_holes(ROBOT, pat)}
     assert seen == {"suitable", "marginal", "unsuitable", "unreachable"}
+
+
+def test_default_thresholds_are_the_shipped_maps_median_and_90th_percentile():
+    from dynamics.vibration_map import default_map
+    from planner.suitability import SUITABLE_MAX_M, UNSUITABLE_ABOVE_M
+
+    stats = default_map().statistics()
+    assert SUITABLE_MAX_M == pytest.approx(stats.value("peak_tip_deflection", 50), abs=5e-5)
+    assert UNSUITABLE_ABOVE_M == pytest.approx(stats.value("peak_tip_deflection", 90), abs=5e-5)
+
+
+def test_map_screening_keeps_the_exact_verdicts():
+    from dynamics.vibration_map import default_map
+
+    rng = np.random.default_rng(9)
+    pts = np.c_[rng.uniform(0.3, 0.8, 30), rng.uniform(-0.5, 0.5, 30), rng.uniform(-0.5, 0.5, 30)]
+    pattern = _pattern(pts, (0.6, 0.8, 0.0))  # horizontal push: the map applies
+    plain = assess_holes(ROBOT, pattern)
+    screened = assess_holes(ROBOT, pattern, vmap=default_map())
+    for a, b in zip(plain, screened, strict=True):
+        assert a.cls == b.cls and a.branch == b.branch
+        assert a.peak_tip_deflection_m == b.peak_tip_deflection_m
