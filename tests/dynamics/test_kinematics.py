@@ -64,8 +64,11 @@ def test_point_on_joint_1_axis_takes_the_reference_angle():
 
 
 def test_out_of_reach_names_point_and_reach():
-    with pytest.raises(UnreachableError, match=r"point \[1\.2, 0\.0, 0\.0\] m is out of reach.*"
-                       r"\[0, 1\] m") as err:
+    with pytest.raises(
+        UnreachableError,
+        match=r"point \[1\.2, 0\.0, 0\.0\] m is out of reach.*"
+        r"\[0, 1\] m",
+    ) as err:
         ik(ROBOT, np.array([[0.5, 0, 0], [1.2, 0, 0]]))
     assert err.value.details[0]["index"] == 1
     sol = ik_all(ROBOT, np.array([[1.2, 0, 0]]))

@@ -14,8 +14,9 @@ def test_diagonal_system_frequencies_are_sqrt_k_over_m():
     k = np.array([16.0, 25.0, 9.0])
     modes = generalized_modes(m, k)
     np.testing.assert_allclose(modes.omega, np.sort(np.sqrt(k / np.diag(m))))  # 1, 2, 5
-    np.testing.assert_allclose(np.abs(modes.shapes), [[0, 0.5, 0], [0, 0, 1], [1 / 3, 0, 0]],
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        np.abs(modes.shapes), [[0, 0.5, 0], [0, 0, 1], [1 / 3, 0, 0]], atol=1e-15
+    )
 
 
 def test_hand_solved_arm_frequencies_from_pinocchio_mass_matrix():
@@ -40,11 +41,13 @@ def test_modes_mass_normalised_ascending_and_signed():
     modes = modal_analysis(ROBOT, q)
     m = mass_matrix(ROBOT, q)
     phi = modes.shapes
-    np.testing.assert_allclose(np.swapaxes(phi, 1, 2) @ m @ phi, np.broadcast_to(np.eye(3), m.shape),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        np.swapaxes(phi, 1, 2) @ m @ phi, np.broadcast_to(np.eye(3), m.shape), atol=1e-12
+    )
     k = np.diag(ROBOT.stiffness)
-    np.testing.assert_allclose(k @ phi, m @ phi * modes.omega[:, None, :] ** 2, rtol=1e-9,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        k @ phi, m @ phi * modes.omega[:, None, :] ** 2, rtol=1e-9, atol=1e-6
+    )
     assert (np.diff(modes.omega, axis=1) >= 0).all()
     idx = np.argmax(np.abs(phi), axis=1)
     assert (np.take_along_axis(phi, idx[:, None, :], axis=1) > 0).all()

@@ -42,8 +42,9 @@ def test_peak_is_the_max_of_the_exact_history_and_batching_is_consistent():
     sampled = np.abs(delta).max(axis=0)
     assert (both.peak_deflection[1] >= sampled * (1 - 1e-12)).all()
     np.testing.assert_allclose(both.peak_deflection[1], sampled, rtol=1e-5)
-    np.testing.assert_allclose(both.peak_tip_deflection[1], np.linalg.norm(tip, axis=1).max(),
-                               rtol=1e-5)
+    np.testing.assert_allclose(
+        both.peak_tip_deflection[1], np.linalg.norm(tip, axis=1).max(), rtol=1e-5
+    )
 
 
 def test_sign_of_push_direction_does_not_change_peaks():
@@ -81,8 +82,9 @@ def _reference_motion(tm, zeta, t, qdd):
         x, v = y[:3], y[3:]
         return np.r_[v, f - 2 * zeta * tm.omega * v - tm.omega**2 * x]
 
-    sol = solve_ivp(rhs, (t[0], t[-1]), np.zeros(6), rtol=1e-10, atol=1e-13,
-                    max_step=(t[1] - t[0]) / 4)
+    sol = solve_ivp(
+        rhs, (t[0], t[-1]), np.zeros(6), rtol=1e-10, atol=1e-13, max_step=(t[1] - t[0]) / 4
+    )
     return sol.y[:3, -1], sol.y[3:, -1]
 
 
@@ -116,8 +118,10 @@ def test_settle_time_is_where_the_envelope_crosses_the_tolerance():
     tau = np.linspace(0, 2.0, 4001)
     wd = tm.omega * np.sqrt(1 - 0.02**2)
     s = 0.02 * tm.omega
-    x = np.exp(-s * tau[:, None]) * (res.eta * np.cos(wd * tau[:, None])
-                                     + (res.eta_dot + s * res.eta) / wd * np.sin(wd * tau[:, None]))
+    x = np.exp(-s * tau[:, None]) * (
+        res.eta * np.cos(wd * tau[:, None])
+        + (res.eta_dot + s * res.eta) / wd * np.sin(wd * tau[:, None])
+    )
     tip = np.linalg.norm(x @ (tm.jacobian @ tm.shapes).T, axis=1)
     assert (tip <= res.envelope(tau) * (1 + 1e-12)).all()
     assert res.settle_time(res.tip_amplitude * 2) == 0.0

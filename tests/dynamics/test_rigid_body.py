@@ -14,8 +14,12 @@ QDD = RNG.uniform(-20, 20, (N, 3))
 
 
 def test_newton_euler_matches_pinocchio():
-    m, h, g, tau = mass_matrix(ROBOT, Q), coriolis(ROBOT, Q, QD), gravity(ROBOT, Q), \
-        inverse_dynamics(ROBOT, Q, QD, QDD)
+    m, h, g, tau = (
+        mass_matrix(ROBOT, Q),
+        coriolis(ROBOT, Q, QD),
+        gravity(ROBOT, Q),
+        inverse_dynamics(ROBOT, Q, QD, QDD),
+    )
     for i in range(N):
         pm, ph, pg, ptau, _ = pin_dynamics(ROBOT, Q[i], QD[i], QDD[i])
         np.testing.assert_allclose(m[i], pm, rtol=0, atol=1e-9)

@@ -7,8 +7,15 @@ from dynamics.robot import Limits, RobotModel, default_limits, paper_robot
 
 def _kwargs(**over):
     r = paper_robot()
-    kw = dict(name="x", masses=r.masses, lengths=r.lengths, com=r.com, inertia=r.inertia,
-              stiffness=r.stiffness, limits=r.limits)
+    kw = dict(
+        name="x",
+        masses=r.masses,
+        lengths=r.lengths,
+        com=r.com,
+        inertia=r.inertia,
+        stiffness=r.stiffness,
+        limits=r.limits,
+    )
     kw.update(over)
     return kw
 
