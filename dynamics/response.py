@@ -99,6 +99,23 @@ def impact_deflection(robot: RobotModel, q, t, gun: Gun | None = None, direction
     return x[0] @ out[:3].T, v[0] @ out[:3].T, x[0] @ out[3:].T
 
 
+def impact_deflection_at(robot: RobotModel, q, gun: Gun, direction, t, idx):
+    """Joint deflection while riveting at several poses, each at its own times, batched.
+
+    q : ndarray, shape (n, 3), [rad]; direction : ndarray, shape (n, 3)
+    t : ndarray, shape (c,), [s] from each pose's first blow; idx : ndarray, shape (c,), int --
+    the pose of each time -> delta (c, 3) [rad]
+    """
+    q = np.atleast_2d(_as_poses(q))
+    e = np.broadcast_to(np.asarray(direction, dtype=float), q.shape)
+    modes = modal_analysis(robot, q)
+    train = BlowTrain(modes.omega, gun.damping_ratio, gun)
+    out = _outputs(robot, q, modes, e, gun.force_n)
+    idx = np.asarray(idx, dtype=int)
+    x, _, _ = train.state(np.asarray(t, dtype=float), idx)
+    return np.einsum("cjp,cp->cj", out[idx, :3], x)
+
+
 def impact_end_state(robot: RobotModel, q, gun: Gun, direction) -> tuple[np.ndarray, np.ndarray]:
     """Joint deflection and its rate when a rivet's response window ends, batched.
 

@@ -9,13 +9,15 @@ import numpy as np
 
 from dynamics.robot import Limits, RobotModel
 from planner.errors import InvalidParameterError
+from planner.motion.request import DEFAULT_TOLERANCE_M, MoveOptions
 from planner.pattern import HolePattern
 from planner.suitability import UNSUITABLE_ABOVE_M
 
 ORDERINGS = ("optimize", "as_given")
 TIMINGS = ("ocp", "ruckig", "toppra")
-DEFAULT_VIBRATION_WEIGHT = 1.0  # [s/J]: see planner.motion.ocp
-SETTLE_TOLERANCE_M = 5e-5  # [m] residual tip amplitude at which the gun may fire (0.05 mm)
+# [s per E_tol]: the OCP's weight of the residual modal energy (planner.motion.request)
+DEFAULT_VIBRATION_WEIGHT = MoveOptions().vibration_weight_s
+SETTLE_TOLERANCE_M = DEFAULT_TOLERANCE_M  # [m] residual tip amplitude at which the gun fires
 
 
 def _bad(name: str, value, rule: str):
@@ -31,7 +33,8 @@ class PlanOptions:
 
     ordering : "optimize" (fast-tsp over move times) or "as_given"
     timing : "ocp" (default, vibration-aware), "ruckig" (jerk-limited) or "toppra" (torque)
-    vibration_weight : float, [s/J] -- weight of the residual modal energy in the OCP
+    vibration_weight : float, [s per E_tol] -- weight of the residual modal energy in the OCP
+        (planner.motion.request.MoveOptions.vibration_weight_s)
     max_tip_deflection_m : float, [m] -- holes above it are unsuitable (and rejected)
     reject_unsuitable : bool -- leave unsuitable holes out of the plan (to `rejected`)
     time_limit_s : float, [s] -- the plan fails past it

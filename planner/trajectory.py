@@ -23,7 +23,8 @@ from dynamics.kinematics import jacobian
 from dynamics.response import (
     TargetModes,
     free_vibration,
-    impact_deflection,
+    impact_deflection_at,
+    impact_end_state,
     motion_modal_history,
     target_modes,
 )
@@ -151,6 +152,79 @@ class PlanTrajectory:
         last = self.segments[-1]
         return last.t0 + last.duration if self.segments else 0.0
 
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """Every segment boundary and every move's breakpoints on the plan's clock, [s]."""
+        pts = [np.array([0.0, self.duration])]
+        for seg in self.segments:
+            pts.append(np.array([seg.t0, seg.t0 + seg.duration]))
+            if isinstance(seg, MoveSegment) and getattr(seg.move, "knots", None) is not None:
+                pts.append(seg.t0 + np.asarray(seg.move.knots))
+        return np.unique(np.concatenate(pts))
+
+    def _evaluate(self, t, left: bool):
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        order = np.argsort(t, kind="stable")
+        ts = t[order]
+        starts = np.array([s.t0 for s in self.segments])
+        # each segment owns a contiguous run of the sorted times
+        edges = np.searchsorted(ts, starts, side="right" if left else "left")
+        edges = np.r_[0, edges[1:], ts.size]
+        out = [np.zeros((t.size, 3)) for _ in range(4)]
+        for k, seg in enumerate(self.segments):
+            lo, hi = edges[k], edges[k + 1]
+            if hi <= lo:
+                continue
+            idx = order[lo:hi]
+            if isinstance(seg, MoveSegment):
+                fn = seg.move.evaluate
+                if left and hasattr(seg.move, "profile"):
+                    fn = seg.move.profile.evaluate_left
+                for o, v in zip(out, fn(ts[lo:hi] - seg.t0), strict=True):
+                    o[idx] = v
+            else:
+                out[0][idx] = seg.q
+        return tuple(out)
+
+    def evaluate(self, t):
+        """q, qd, qdd, jerk at plan times t (m,), [s]; each (m, 3) (right limits)."""
+        return self._evaluate(t, left=False)
+
+    def evaluate_left(self, t):
+        """Like `evaluate`, with left limits at breakpoints."""
+        return self._evaluate(t, left=True)
+
+    def _riveting(self, t, edges, tau_imp):
+        """The blow trains' share of every rivet sample, batched over the dwells.
+
+        -> (impact deflection (n, 3) [rad] at every sample (zero outside the blows), and per
+        segment index the deflection and its rate when the dwell ends); fills tau_imp.
+        """
+        d_imp = np.zeros((t.size, 3))
+        dwells = [k for k, s in enumerate(self.segments) if isinstance(s, DwellSegment)]
+        if not dwells:
+            return d_imp, ({}, {})
+        gun = self.segments[dwells[0]].gun
+        qs = np.array([self.segments[k].q for k in dwells])
+        es = np.array([self.segments[k].e for k in dwells])
+        rows, idx, blow_t = [], [], []
+        for i, k in enumerate(dwells):
+            seg = self.segments[k]
+            sel = np.arange(edges[k], edges[k + 1])
+            bt = t[sel] - seg.fire_s
+            fire = bt >= 0
+            rows.append(sel[fire])
+            idx.append(np.full(int(fire.sum()), i))
+            blow_t.append(bt[fire])
+        rows, idx, blow_t = (np.concatenate(a) for a in (rows, idx, blow_t))
+        if rows.size:
+            d_imp[rows] = impact_deflection_at(self.robot, qs, gun, es, blow_t, idx)
+            load = np.einsum("nji,nj->ni", jacobian(self.robot, qs), es)  # J^T e per dwell
+            tau_imp[rows] = gun.force(blow_t)[:, None] * load[idx]
+        ends = impact_end_state(self.robot, qs, gun, es)
+        return d_imp, ({k: ends[0][i] for i, k in enumerate(dwells)},
+                       {k: ends[1][i] for i, k in enumerate(dwells)})
+
     def sample(self, rate_hz: float = 250.0) -> Trajectory:
         """Every channel at `rate_hz` (10 to 1000 Hz), from 0 to the end inclusive."""
         rate_hz = check_rate(rate_hz)
@@ -164,11 +238,12 @@ class PlanTrajectory:
         phase = np.full(t.size, "move", dtype=object)
         hole = np.full(t.size, -1, dtype=int)
         starts = np.array([s.t0 for s in self.segments])
-        seg_of = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.segments) - 1)
+        edges = np.r_[0, np.searchsorted(t, starts[1:], side="left"), t.size]
+        d_imp, dwell_end = self._riveting(t, edges, tau_imp)
         state_d = np.zeros(3)
         state_dd = np.zeros(3)
         for k, seg in enumerate(self.segments):
-            sel = np.flatnonzero(seg_of == k)
+            sel = np.arange(edges[k], edges[k + 1])
             tt = t[sel] - seg.t0
             # carry the joints' deflection across the boundary into this segment's modes
             eta0, etad0 = _joint_to_modal(seg.target, state_d, state_dd)
@@ -184,31 +259,20 @@ class PlanTrajectory:
                 fx, fv = free_vibration(eta0, etad0, tm.omega, sigma, wd, fine[:, None])
                 eta, etad = eta + fx, etad + fv
                 pos = np.searchsorted(fine, tt)
-                q[sel], qd[sel], qdd[sel] = (a[np.searchsorted(grid, tt)] for a in (mq, mqd, mqdd))
+                at = np.searchsorted(grid, tt)
+                q[sel], qd[sel], qdd[sel] = mq[at], mqd[at], mqdd[at]
                 defl[sel] = eta[pos] @ tm.shapes.T
                 state_d, state_dd = _modal_to_joint(tm, eta[-1], etad[-1])
             else:
                 q[sel] = seg.q
                 phase[sel] = "rivet"
                 hole[sel] = seg.hole
-                fx, fv = free_vibration(eta0, etad0, tm.omega, sigma, wd, tt[:, None])
-                blow_t = tt - seg.settle_s
-                firing = blow_t >= 0
-                d_imp = np.zeros((tt.size, 3))
-                if firing.any():
-                    d_imp[firing], _, _ = impact_deflection(
-                        self.robot, seg.q, blow_t[firing], seg.gun, seg.e
-                    )
-                    jac = jacobian(self.robot, seg.q)
-                    tau_imp[sel[firing]] = np.outer(seg.gun.force(blow_t[firing]), jac.T @ seg.e)
-                defl[sel] = fx @ tm.shapes.T + d_imp
+                fx, _ = free_vibration(eta0, etad0, tm.omega, sigma, wd, tt[:, None])
+                defl[sel] = fx @ tm.shapes.T + d_imp[sel]
                 # state at the segment's end: free decay plus the impact ringing
                 ex, ev = free_vibration(eta0, etad0, tm.omega, sigma, wd, seg.duration)
-                dd, ddv, _ = impact_deflection(
-                    self.robot, seg.q, np.array([seg.gun.duration_s]), seg.gun, seg.e
-                )
-                state_d = ex @ tm.shapes.T + dd[0]
-                state_dd = ev @ tm.shapes.T + ddv[0]
+                state_d = ex @ tm.shapes.T + dwell_end[0][k]
+                state_dd = ev @ tm.shapes.T + dwell_end[1][k]
         tau_rigid = inverse_dynamics(self.robot, q, qd, qdd)
         return Trajectory(
             rate_hz=rate_hz,

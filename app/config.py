@@ -1,0 +1,63 @@
+"""The service's settings: one `Settings`, read from `RIVETPLAN_*` environment variables.
+
+Every setting has a default that serves one cell on one machine (API.md, "Settings"):
+
+| variable | default | meaning |
+|---|---|---|
+| RIVETPLAN_DATABASE_URL | sqlite in the data dir | SQLAlchemy URL of the plan store |
+| RIVETPLAN_DATA_DIR | ~/.local/share/rivetplan | where the SQLite file lives |
+| RIVETPLAN_MAP_FILE | the shipped map | a vibration-map file to use instead |
+| RIVETPLAN_API_KEY | unset (no auth) | set: POSTs need `Authorization: Bearer <key>` |
+| RIVETPLAN_MAX_BODY_BYTES | 5000000 | larger request bodies get 413 too_large |
+| RIVETPLAN_MAX_HOLES | 5000 | patterns with more holes get 413 too_large |
+| RIVETPLAN_TIME_LIMIT_S | 60 | the most a plan may run; a request's own limit is capped to it |
+| RIVETPLAN_LOG_LEVEL | info | logging level |
+| RIVETPLAN_BACKGROUND_ABOVE_HOLES | 200 | larger plans answer 202 and run in the background |
+| RIVETPLAN_GZIP_MIN_BYTES | 1000 | responses at least this large are gzipped when accepted |
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def _default_data_dir() -> Path:
+    return Path.home() / ".local" / "share" / "rivetplan"
+
+
+class Settings(BaseSettings):
+    """The service's configuration (environment variables `RIVETPLAN_<NAME>`)."""
+
+    model_config = SettingsConfigDict(env_prefix="RIVETPLAN_", extra="ignore", frozen=True)
+
+    database_url: str | None = Field(
+        default=None, description="SQLAlchemy URL of the plan store; default SQLite in data_dir"
+    )
+    data_dir: Path = Field(default_factory=_default_data_dir,
+                           description="directory of the default SQLite store")
+    map_file: Path | None = Field(default=None,
+                                  description="vibration-map file; default the shipped map")
+    api_key: str | None = Field(default=None,
+                                description="when set, POST endpoints need this Bearer key")
+    max_body_bytes: int = Field(default=5_000_000, ge=1, description="request body limit [B]")
+    max_holes: int = Field(default=5000, ge=1, description="holes allowed in one pattern")
+    time_limit_s: float = Field(default=60.0, gt=0, description="longest a plan may run [s]")
+    log_level: str = Field(default="info", description="logging level")
+    background_above_holes: int = Field(
+        default=200, ge=0, description="plans with more holes run in the background (202)"
+    )
+    gzip_min_bytes: int = Field(default=1000, ge=0, description="smallest gzipped response [B]")
+
+    @field_validator("database_url", "map_file", "api_key", mode="before")
+    @classmethod
+    def _empty_is_unset(cls, value):
+        return None if isinstance(value, str) and value.strip() == "" else value
+
+    def resolved_database_url(self) -> str:
+        """The store's URL: the configured one, else a SQLite file in `data_dir`."""
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'rivetplan.sqlite3').resolve()}"

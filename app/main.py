@@ -1,0 +1,102 @@
+"""The FastAPI application: `create_app(settings)` wires settings, store, map, runner, routes.
+
+Start-up opens the store (and fails the plans a dead server left running), starts loading the
+vibration map in the background (GET /readyz answers 200 once it is in) and starts the plan
+runner; shutdown stops the runner (running plans stop at their next progress report and are
+stored as failed) and closes the store.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from starlette.middleware.gzip import GZipMiddleware
+
+from app.config import Settings
+from app.errors import BodyLimitMiddleware, InterruptedPlanError, error_body, install_handlers
+from app.routes import analysis, health, maps, plans, robot, suitability
+from app.routes.deps import MapHolder, ServiceState
+from app.routes.plan_runner import PlanRunner
+from app.store import Store
+from dynamics.robot import paper_robot
+from planner import plan as planner_plan
+
+logger = logging.getLogger(__name__)
+
+API_VERSION = "1"
+GZIP_LEVEL = 5  # a download of megabytes compresses about as well as at 9, several times faster
+
+
+def _configure_logging(level: str) -> None:
+    root = logging.getLogger()
+    if not root.handlers:
+        logging.basicConfig(format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    for name in ("app", "planner", "dynamics"):
+        logging.getLogger(name).setLevel(level.upper())
+
+
+def _safe_process_start() -> None:
+    """The planner starts worker processes; forking a process that runs threads (this server
+    does) can copy a lock another thread holds and hang the child, so start them from a fork
+    server instead (Python 3.14's default on Linux)."""
+    if multiprocessing.get_start_method(allow_none=True) in (None, "fork") and \
+            "forkserver" in multiprocessing.get_all_start_methods():
+        multiprocessing.set_start_method("forkserver", force=True)
+
+
+def _stop_planner_pool() -> None:
+    """Stop the planner's worker processes with the server (else they outlive it).
+
+    The planner keeps one process pool per process (planner.plan._POOL) and offers no call
+    to stop it; until it does, the service reaches for it here.
+    """
+    pool = getattr(planner_plan, "_POOL", None)
+    if pool is not None:
+        pool.shutdown(wait=True, cancel_futures=True)
+        planner_plan._POOL = None
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The service for `settings` (default: from the environment)."""
+    settings = settings or Settings()
+    _configure_logging(settings.log_level)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        _safe_process_start()
+        store = Store(settings.resolved_database_url())
+        store.fail_stale(error_body(InterruptedPlanError.code,
+                                    "the server stopped while the plan ran")["error"])
+        robot_ = paper_robot()
+        maps_ = MapHolder(settings.map_file, robot_)
+        maps_.start()
+        runner = PlanRunner(store, robot_)
+        app.state.service = ServiceState(settings=settings, store=store, robot=robot_,
+                                         maps=maps_, runner=runner)
+        logger.info("rivetplan service up: store %s", store.engine.url.render_as_string())
+        try:
+            yield
+        finally:
+            runner.shutdown()
+            _stop_planner_pool()
+            store.close()
+
+    app = FastAPI(
+        title="rivetplan",
+        version=API_VERSION,
+        summary="Vibration-aware trajectory planning for robotic percussive riveting",
+        description="SI units everywhere; arrays of joints ordered j1, j2, j3. Every error is "
+                    '{"error": {"code", "message", "details"}}.',
+        lifespan=lifespan,
+    )
+    app.add_middleware(GZipMiddleware, minimum_size=settings.gzip_min_bytes,
+                       compresslevel=GZIP_LEVEL)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    install_handlers(app, settings.api_key)
+    for module in (health, robot, analysis, suitability, plans, maps):
+        app.include_router(module.router)
+    return app

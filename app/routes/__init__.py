@@ -1,0 +1,1 @@
+"""One router per resource: health, robot, analysis, suitability, plans, maps."""

@@ -1,0 +1,21 @@
+"""GET /healthz (the process answers) and GET /readyz (the vibration map is loaded)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.routes.deps import State, error_responses
+from app.schemas import Health, Ready
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/healthz", response_model=Health)
+def healthz() -> dict:
+    return {"status": "ok"}
+
+
+@router.get("/readyz", response_model=Ready, responses=error_responses(503))
+def readyz(state: State) -> dict:
+    state.maps.get(wait_s=0.0)  # NotReadyError / MapFileError -> 503
+    return {"status": "ready"}

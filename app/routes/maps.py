@@ -1,0 +1,36 @@
+"""/v1/maps/default: the vibration map's metadata and slices of it (dynamics.vibration_map)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query, Response
+
+from app.routes.deps import State, error_responses
+from app.schemas import MapInfo, map_to_dict
+from dynamics.vibration_map import FIELDS
+
+router = APIRouter(tags=["maps"])
+
+Quantity = Literal[tuple(FIELDS)]  # type: ignore[valid-type]
+PNG = {200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
+             "description": "a PNG heat map over theta2 (x) and theta3 (y)"}}
+
+
+@router.get("/v1/maps/default", response_model=MapInfo, responses=error_responses(503))
+def get_map(state: State) -> dict:
+    return map_to_dict(state.maps.get(), FIELDS)
+
+
+@router.get("/v1/maps/default/slice.png", response_class=Response,
+            responses={**PNG, **error_responses(422, 503)})
+def map_slice(state: State,
+              theta1_deg: Annotated[float, Query(allow_inf_nan=False,
+                                                 description="the slice's joint-1 angle [deg]")]
+              = 90.0,
+              quantity: Annotated[Quantity, Query(description="the mapped quantity")]
+              = "peak_tip_deflection") -> Response:
+    from app.plots import map_slice_png
+
+    return Response(map_slice_png(state.maps.get(), theta1_deg, quantity),
+                    media_type="image/png")

@@ -1,0 +1,291 @@
+"""The plan store: SQLAlchemy 2.x, SQLite in the data directory by default, PostgreSQL by URL.
+
+One row per plan: the request as understood, the result (order, holes, rejected, summary), the
+error of a failed plan, and the trajectory. A finished plan is written in one transaction (the
+row's status, result and trajectory together), so a crash never leaves half a plan; SQLite runs
+in WAL mode with synchronous=FULL, so a committed plan survives a power cut.
+
+The trajectory is stored as its segments, not as samples: every move's piecewise-constant-jerk
+profile (knots, q, qd, qdd, jerk) with the inputs that made it, every dwell's pose, push
+direction, gun and settling time, and each segment's target modes. `decode_trajectory` rebuilds
+the planner's `PlanTrajectory` from them, so a download at any rate is exactly what the planner
+samples at that rate, and a plan takes a few kilobytes per hole (a 100-hole OCP plan: 0.2 MB,
+against 32 MB for its channels at 1 kHz; toppra's finer profiles: 1.8 MB). The
+encoding is JSON (floats written with Python's round-tripping repr) compressed with zlib: no
+pickle, readable by any later version that knows the format number.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    Float,
+    Integer,
+    LargeBinary,
+    String,
+    create_engine,
+    event,
+    exc,
+    select,
+    update,
+)
+from sqlalchemy.engine import Engine, make_url
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, deferred, mapped_column, sessionmaker
+
+from dynamics.impact import Gun
+from dynamics.response import TargetModes
+from dynamics.robot import Limits, RobotModel
+from planner.motion.move import Move, Profile, residual_of
+from planner.motion.request import MoveOptions, MoveRequest
+from planner.trajectory import DwellSegment, MoveSegment, PlanTrajectory
+
+logger = logging.getLogger(__name__)
+
+TRAJECTORY_FORMAT = 1
+STALE_GRACE_S = 60.0  # a running plan this long past its time limit has lost its worker
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class PlanRow(Base):
+    __tablename__ = "plans"
+
+    id: Mapped[str] = mapped_column(String(36), primary_key=True)
+    created: Mapped[datetime] = mapped_column(DateTime(timezone=True), index=True)
+    updated: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    progress: Mapped[float] = mapped_column(Float)
+    n_holes: Mapped[int] = mapped_column(Integer)
+    time_limit_s: Mapped[float] = mapped_column(Float)
+    request: Mapped[dict] = mapped_column(JSON)
+    summary: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    result: Mapped[dict | None] = deferred(mapped_column(JSON, nullable=True))
+    error: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    trajectory: Mapped[bytes | None] = deferred(mapped_column(LargeBinary, nullable=True))
+
+
+@dataclass(frozen=True)
+class PlanRecord:
+    """A stored plan, as plain JSON-ready values (the trajectory stays in the store)."""
+
+    id: str
+    created: datetime
+    status: str
+    progress: float
+    request: dict
+    summary: dict | None
+    result: dict | None
+    error: dict | None
+
+
+def _now() -> datetime:
+    return datetime.now(UTC)
+
+
+def _aware(t: datetime) -> datetime:
+    return t if t.tzinfo else t.replace(tzinfo=UTC)
+
+
+def _sqlite_pragmas(dbapi_connection, _record) -> None:
+    cursor = dbapi_connection.cursor()
+    cursor.execute("PRAGMA journal_mode=WAL")
+    cursor.execute("PRAGMA synchronous=FULL")
+    cursor.execute("PRAGMA busy_timeout=10000")
+    cursor.close()
+
+
+def make_engine(url: str) -> Engine:
+    """An engine for `url`; SQLite files get their directory, WAL and synchronous=FULL."""
+    parsed = make_url(url)
+    if parsed.get_backend_name() == "sqlite":
+        if parsed.database and parsed.database != ":memory:":
+            Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
+        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 10})
+        event.listen(engine, "connect", _sqlite_pragmas)
+        return engine
+    return create_engine(url, pool_pre_ping=True)
+
+
+class Store:
+    """Plans in a SQL database; every method is one transaction."""
+
+    def __init__(self, url: str) -> None:
+        self.engine = make_engine(url)
+        try:
+            Base.metadata.create_all(self.engine)
+        except (exc.OperationalError, exc.ProgrammingError):  # another worker made it first
+            Base.metadata.create_all(self.engine)
+        self._session = sessionmaker(self.engine, expire_on_commit=False)
+
+    @contextmanager
+    def _tx(self) -> Iterator[Session]:
+        with self._session.begin() as session:
+            yield session
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    # -- writes ----------------------------------------------------------------------------
+    def add_running(self, plan_id: str, created: datetime, request: dict, n_holes: int,
+                    time_limit_s: float) -> None:
+        """A background plan that has just been accepted."""
+        with self._tx() as s:
+            s.add(PlanRow(id=plan_id, created=created, updated=_now(), status="running",
+                          progress=0.0, n_holes=n_holes, time_limit_s=time_limit_s,
+                          request=request))
+
+    def add_done(self, plan_id: str, created: datetime, request: dict, n_holes: int,
+                 time_limit_s: float, result: dict, trajectory: bytes) -> None:
+        """A finished synchronous plan, in one transaction."""
+        with self._tx() as s:
+            s.add(PlanRow(id=plan_id, created=created, updated=_now(), status="done",
+                          progress=1.0, n_holes=n_holes, time_limit_s=time_limit_s,
+                          request=request, summary=result["summary"], result=result,
+                          trajectory=trajectory))
+
+    def set_progress(self, plan_id: str, progress: float) -> None:
+        with self._tx() as s:
+            s.execute(update(PlanRow).where(PlanRow.id == plan_id, PlanRow.status == "running")
+                      .values(progress=float(progress), updated=_now()))
+
+    def finish(self, plan_id: str, result: dict, trajectory: bytes) -> None:
+        """A background plan done: status, result and trajectory in one transaction."""
+        with self._tx() as s:
+            s.execute(update(PlanRow).where(PlanRow.id == plan_id).values(
+                status="done", progress=1.0, updated=_now(), summary=result["summary"],
+                result=result, trajectory=trajectory))
+
+    def fail(self, plan_id: str, error: dict) -> None:
+        with self._tx() as s:
+            s.execute(update(PlanRow).where(PlanRow.id == plan_id, PlanRow.status == "running")
+                      .values(status="failed", updated=_now(), error=error))
+
+    def fail_stale(self, error: dict, now: datetime | None = None) -> int:
+        """Fail running plans past their time limit plus STALE_GRACE_S (their worker is gone);
+        the number failed."""
+        now = now or _now()
+        with self._tx() as s:
+            rows = s.execute(select(PlanRow.id, PlanRow.created, PlanRow.time_limit_s)
+                             .where(PlanRow.status == "running")).all()
+            stale = [r.id for r in rows if _aware(r.created) + timedelta(
+                seconds=r.time_limit_s + STALE_GRACE_S) < now]
+            if stale:
+                s.execute(update(PlanRow).where(PlanRow.id.in_(stale),
+                                                PlanRow.status == "running")
+                          .values(status="failed", updated=now, error=error))
+        if stale:
+            logger.warning("failed %d plans whose worker is gone: %s", len(stale), stale)
+        return len(stale)
+
+    # -- reads -----------------------------------------------------------------------------
+    def get(self, plan_id: str) -> PlanRecord | None:
+        with self._tx() as s:
+            row = s.get(PlanRow, plan_id)
+            if row is None:
+                return None
+            return PlanRecord(row.id, _aware(row.created), row.status, row.progress,
+                              row.request, row.summary, row.result, row.error)
+
+    def list(self, limit: int = 100, offset: int = 0) -> list[dict[str, Any]]:
+        """{id, created, status, summary} newest first."""
+        with self._tx() as s:
+            rows = s.execute(select(PlanRow.id, PlanRow.created, PlanRow.status, PlanRow.summary)
+                             .order_by(PlanRow.created.desc(), PlanRow.id)
+                             .limit(limit).offset(offset)).all()
+        return [{"id": r.id, "created": _aware(r.created), "status": r.status,
+                 "summary": r.summary} for r in rows]
+
+    def trajectory(self, plan_id: str) -> bytes | None:
+        with self._tx() as s:
+            return s.execute(select(PlanRow.trajectory).where(PlanRow.id == plan_id)).scalar()
+
+
+# -- the trajectory, as its segments ---------------------------------------------------------
+def _arr(a) -> list:
+    return np.asarray(a, dtype=float).tolist()
+
+
+def _target(tm: TargetModes) -> dict:
+    return {"omega": _arr(tm.omega), "shapes": _arr(tm.shapes), "mass": _arr(tm.mass),
+            "jacobian": _arr(tm.jacobian)}
+
+
+def _move(seg: MoveSegment) -> dict:
+    move = seg.move
+    p, req = move.profile, move.request
+    return {"kind": "move", "t0": seg.t0, "target": _target(seg.target),
+            "backend": move.backend, "status": move.status, "solve_time_s": move.solve_time_s,
+            "current_q": _arr(req.current_q), "target_q": _arr(req.target_q),
+            "options": req.options.to_dict(), "knots": _arr(p.knots), "q": _arr(p.q),
+            "qd": _arr(p.qd), "qdd": _arr(p.qdd), "jerk": _arr(p.jerk)}
+
+
+def _dwell(seg: DwellSegment) -> dict:
+    return {"kind": "dwell", "t0": seg.t0, "target": _target(seg.target), "hole": int(seg.hole),
+            "q": _arr(seg.q), "e": _arr(seg.e), "gun": seg.gun.to_dict(),
+            "settle_s": float(seg.settle_s)}
+
+
+def encode_trajectory(traj: PlanTrajectory, limits: Limits) -> bytes:
+    """`traj` as compressed JSON of its segments (`limits`: those its moves were timed to)."""
+    segments = []
+    for seg in traj.segments:
+        if isinstance(seg, MoveSegment):
+            segments.append(_move(seg))
+        elif isinstance(seg, DwellSegment):
+            segments.append(_dwell(seg))
+        else:
+            raise TypeError(f"cannot store a trajectory segment of type {type(seg).__name__}")
+    doc = {"format": TRAJECTORY_FORMAT, "robot": traj.robot.to_dict(),
+           "limits": limits.to_dict(), "zeta": traj.zeta, "segments": segments}
+    return zlib.compress(json.dumps(doc, separators=(",", ":")).encode(), level=6)
+
+
+def _robot(d: dict) -> RobotModel:
+    d = dict(d)
+    d["limits"] = Limits(**d["limits"])
+    return RobotModel(**d)
+
+
+def _tm(d: dict) -> TargetModes:
+    return TargetModes(*(np.array(d[k]) for k in ("omega", "shapes", "mass", "jacobian")))
+
+
+def decode_trajectory(data: bytes) -> PlanTrajectory:
+    """The `PlanTrajectory` that `encode_trajectory` stored."""
+    doc = json.loads(zlib.decompress(data))
+    if doc.get("format") != TRAJECTORY_FORMAT:
+        raise ValueError(f"unknown stored trajectory format {doc.get('format')!r}")
+    robot = _robot(doc["robot"])
+    limits = Limits(**doc["limits"])
+    segments: list = []
+    for d in doc["segments"]:
+        if d["kind"] == "move":
+            req = MoveRequest(robot, d["current_q"], d["target_q"], limits,
+                              MoveOptions(**{k: float(v) for k, v in d["options"].items()}))
+            profile = Profile(*(np.array(d[k], dtype=float).reshape(-1, 3) if k != "knots"
+                                else np.array(d[k], dtype=float)
+                                for k in ("knots", "q", "qd", "qdd", "jerk")))
+            move = Move(request=req, profile=profile, backend=d["backend"], status=d["status"],
+                        residual=residual_of(req, profile), solve_time_s=d["solve_time_s"])
+            segments.append(MoveSegment(t0=d["t0"], move=move, target=_tm(d["target"])))
+        else:
+            gun = dict(d["gun"])
+            segments.append(DwellSegment(t0=d["t0"], hole=d["hole"], q=np.array(d["q"]),
+                                         e=np.array(d["e"]), gun=Gun(**gun),
+                                         settle_s=d["settle_s"], target=_tm(d["target"])))
+    return PlanTrajectory(robot=robot, segments=tuple(segments), zeta=doc["zeta"])

@@ -1,0 +1,188 @@
+"""Ready-to-fire benchmark: how soon after leaving a hole may the gun fire at the next one?
+
+One fixed, seeded set of 200 hole-to-hole moves at the default limits (MODEL.md), every one
+timed by five methods:
+
+- ``ocp``: the vibration-aware OCP (planner.motion, the default backend);
+- ``toppra``: time-optimal along the straight joint path (velocity, acceleration, torque), with
+  its jerk filter;
+- peer (a) ``ruckig_wait``: ruckig at the full limits, then wait until the residual tip
+  amplitude has decayed below the tolerance;
+- peer (b) ``zvd``: ruckig shaped by a ZVD input shaper tuned to the first mode at the target;
+- peer (c) ``ruckig_jerk``: ruckig with its jerk limit lowered per move just far enough that the
+  residual is within the tolerance on arrival.
+
+Per method: medians of the move time, the residual tip amplitude at arrival, the ready-to-fire
+time (move + settle to 0.05 mm, `Move.settle_time`) and the solve time (wall clock in Python of
+the backend's `plan`, validation included), then the OCP's ratios against each peer from the
+same run, on lines that start with ``ocp``. Per-class medians follow (neighbour steps, panel
+jumps, random pairs), so that no class hides behind the overall median.
+
+The moves, seeded (`hole_moves`):
+- the holes of the example patterns (examples/flat_panel.json, examples/curved_panel.json, in
+  the robot base frame through their panel frames), every hole reached on the "front_up" IK
+  branch (elbow up, the branch of the home pose); if the examples cannot be read, a generated
+  flat panel instead (x = 0.75 m, y and z in [-0.3, 0.3] m, 25 mm pitch), and the header says so;
+- 120 neighbour steps: a random hole to another hole of the same pattern 20 to 51 mm away (one
+  or two rivet pitches, or a diagonal) -- what most moves of a riveting tour are;
+- 50 panel jumps: two holes of the same pattern 0.1 to 0.5 m apart (a new row, a new stringer);
+- 30 random reachable pairs: two random points of the reachable space in front of the robot
+  (x in [0.45, 0.95] m, |y| <= 0.5 m, |z| <= 0.5 m, inside the reach), front_up branch.
+
+Usage: ``python bench/ready_to_fire.py [--moves 200] [--seed 20240613]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dynamics.errors import RivetplanError
+from dynamics.kinematics import ik_all
+from dynamics.robot import RobotModel, paper_robot
+from planner.motion import OcpBackend, ToppraBackend, plan_move
+from planner.motion.request import MoveRequest
+from planner.motion.ruckig_backend import RuckigBackend
+from planner.motion.shaping import JerkTunedRuckigBackend, ZvdBackend
+from planner.pattern import read_pattern
+
+PITCH_M = 0.025
+PANEL_X_M = 0.75
+PANEL_HALF_M = 0.3
+BRANCH = 0  # "front_up"
+CLASSES = (("neighbour", 0.60), ("jump", 0.25), ("random", 0.15))
+TOLERANCE_M = 5e-5
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLE_FILES = ("flat_panel.json", "curved_panel.json")
+
+
+def generated_panel() -> np.ndarray:
+    """Hole positions of a generated flat panel, (625, 3), [m] (25 x 25 on a 25 mm pitch)."""
+    ticks = np.arange(-PANEL_HALF_M, PANEL_HALF_M + 1e-9, PITCH_M)
+    y, z = np.meshgrid(ticks, ticks, indexing="ij")
+    return np.stack([np.full(y.size, PANEL_X_M), y.ravel(), z.ravel()], axis=1)
+
+
+def example_panels() -> tuple[list[np.ndarray], str]:
+    """Hole positions (n, 3) [m] in the base frame per example pattern, and their source."""
+    try:
+        pats = [read_pattern(EXAMPLES / name) for name in EXAMPLE_FILES]
+    except (OSError, RivetplanError) as exc:
+        return [generated_panel()], f"generated panel (examples unreadable: {exc})"
+    return [np.asarray(p.positions_base()) for p in pats], "examples " + ", ".join(EXAMPLE_FILES)
+
+
+def _ik(robot: RobotModel, points: np.ndarray) -> np.ndarray:
+    sol = ik_all(robot, points)
+    q = sol.q[:, BRANCH]
+    inside = np.all((q >= robot.joint_min) & (q <= robot.joint_max), axis=1)
+    return np.where((sol.reachable[:, BRANCH] & inside)[:, None], q, np.nan)
+
+
+def _pair(rng, holes, q_holes, lo, hi):
+    """Two reachable holes of one pattern lo to hi [m] apart."""
+    while True:
+        i, j = rng.integers(len(holes), size=2)
+        d = np.linalg.norm(holes[i] - holes[j])
+        if lo <= d <= hi and np.isfinite(q_holes[i]).all() and np.isfinite(q_holes[j]).all():
+            return q_holes[i], q_holes[j]
+
+
+def hole_moves(robot: RobotModel, n_moves: int = 200, seed: int = 20240613):
+    """The benchmark's moves: (list of (class, current_q (3,), target_q (3,)) [rad], source)."""
+    rng = np.random.default_rng(seed)
+    panels, source = example_panels()
+    q_panels = [_ik(robot, holes) for holes in panels]
+    counts = [int(round(f * n_moves)) for _, f in CLASSES]
+    counts[0] += n_moves - sum(counts)
+    moves = []
+    for cls, n, lo, hi in (("neighbour", counts[0], 0.020, 0.051), ("jump", counts[1], 0.1, 0.5)):
+        for k in range(n):
+            p = k % len(panels)
+            moves.append((cls, *_pair(rng, panels[p], q_panels[p], lo, hi)))
+    inner, outer = robot.reach
+    while len(moves) < n_moves:
+        pts = rng.uniform([0.45, -0.5, -0.5], [0.95, 0.5, 0.5], size=(2, 3))
+        r = np.linalg.norm(pts, axis=1)
+        q = _ik(robot, pts)
+        if np.all((r > inner + 0.05) & (r < outer - 0.05)) and np.isfinite(q).all():
+            moves.append(("random", q[0], q[1]))
+    return moves, source
+
+
+METHODS = (
+    ("ocp", lambda: OcpBackend()),
+    ("toppra", lambda: ToppraBackend()),
+    ("ruckig_wait", lambda: RuckigBackend()),
+    ("zvd", lambda: ZvdBackend()),
+    ("ruckig_jerk", lambda: JerkTunedRuckigBackend()),
+)
+PEERS = (("a", "ruckig_wait"), ("b", "zvd"), ("c", "ruckig_jerk"))
+
+
+def run(n_moves: int, seed: int):
+    robot = paper_robot()
+    moves, source = hole_moves(robot, n_moves, seed)
+    backends = {name: make() for name, make in METHODS}
+    # build caches outside the timing (every OCP solver variant, toppra's import)
+    backends["ocp"].prepare(robot)
+    warm = MoveRequest(robot, moves[0][1], moves[0][2])
+    for b in backends.values():
+        plan_move(warm, b)
+    requests = [MoveRequest(robot, q0, q1) for _, q0, q1 in moves]
+    rows = {name: [] for name in backends}
+    for name, backend in backends.items():  # one method at a time over every move
+        for req in requests:
+            t0 = time.perf_counter()
+            move = plan_move(req, backend)
+            wall = time.perf_counter() - t0
+            rows[name].append((move.duration, move.residual.tip_amplitude,
+                               move.ready_time(TOLERANCE_M), wall, move.status))
+    return moves, source, {k: np.array([r[:4] for r in v]) for k, v in rows.items()}, rows
+
+
+def report(moves, source, stats, rows) -> None:
+    print(f"{len(moves)} moves ({source}) at the default limits; settle tolerance "
+          f"{TOLERANCE_M * 1e3:.2f} mm; medians")
+    print(f"{'method':<12} {'move [s]':>9} {'residual [mm]':>14} {'ready [s]':>10} "
+          f"{'solve [ms]':>11}")
+    med = {k: np.median(v, axis=0) for k, v in stats.items()}
+    for name, m in med.items():
+        print(f"{name:<12} {m[0]:9.4f} {m[1] * 1e3:14.4f} {m[2]:10.4f} {m[3] * 1e3:11.2f}")
+    o = med["ocp"]
+    better = min(med["zvd"][2], med["ruckig_jerk"][2])
+    for tag, peer in PEERS:
+        p = med[peer]
+        print(f"ocp vs ({tag}) {peer}: ready-to-fire {o[2] / p[2]:.3f}, move time "
+              f"{o[0] / p[0]:.3f}, residual {o[1] / p[1]:.3g}, solve time {o[3] / p[3]:.3g}")
+    print(f"ocp vs better of (b), (c): ready-to-fire {o[2] / better:.3f}")
+    print(f"ocp median solve time: {o[3] * 1e3:.2f} ms per move (wall, Python); "
+          f"90th percentile {np.percentile(stats['ocp'][:, 3], 90) * 1e3:.2f} ms, "
+          f"max {stats['ocp'][:, 3].max() * 1e3:.2f} ms")
+    statuses = {}
+    for r in rows["ocp"]:
+        key = r[4].split(" (")[0].split(";")[0]
+        statuses[key] = statuses.get(key, 0) + 1
+    print("ocp statuses: " + ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())))
+    classes = np.array([m[0] for m in moves])
+    for cls, _ in CLASSES:
+        sel = classes == cls
+        parts = [f"{name} {np.median(v[sel, 2]):.3f}" for name, v in stats.items()]
+        print(f"class {cls} ({sel.sum()} moves), median ready [s]: " + ", ".join(parts))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--moves", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=20240613)
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.ERROR)
+    report(*run(args.moves, args.seed))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,121 @@
+"""The vibration-aware OCP: trade a little move time for an arm that arrives settled.
+
+Jerk is the control of a triple integrator per joint on N equal intervals of free length
+(`ocp_model`: the knot accelerations are the unknowns, jerk their differences). Every limit is
+a constraint: jerk and acceleration exactly, velocity exactly between the knots, torque at the
+knots and interval midpoints (with a margin) through the CasADi rigid-body dynamics, the joint
+range at the knots. The residual tip amplitude at arrival (modes at the target pose, MODEL.md)
+is bounded by `residual_fraction` of the settle tolerance (a hard bound with a priced slack, so
+that the NLP stays feasible), and the objective is
+
+    T + w_vib E / E_tol + w_jerk int (j / j_max)^2 dt  (+ the slack's price)
+
+(E the residual modal energy at arrival, E_tol the energy of a first-mode residual at the
+tolerance). The NLP variants are built once per robot and grid size and cached per process;
+each move only changes their parameters and bounds. The warm start is ruckig's time-optimal
+move on the grid, slowed to the smallest time at which the least change of its jerk gives an
+exact, residual-free arrival within the limits.
+
+Torque and joint range are added lazily (`ocp_problem.MoveProblem.solve_lazy_torque`): most
+moves never come near them, and their rows are most of the cost. After IPOPT the jerks are
+projected (least change) onto the exact arrival state, so the move ends at rest on the target
+to rounding, and the result goes through the validator. If IPOPT fails (after a retry with
+other options), or no stage's move holds the limits, the backend falls back to ruckig
+(torque-safe by time scaling) and the move's status says why ("ocp_fallback (...)").
+
+When ruckig's own move already satisfies the residual bound and its objective exceeds the
+smallest possible one (T >= ruckig's time) by less than `skip_gap` of its time, it is optimal to
+within that gap and is returned as is (status "warm_start_optimal").
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dynamics.errors import RivetplanError
+from dynamics.robot import RobotModel
+from planner.motion.base import check_static, finish, infeasible
+from planner.motion.move import Move, rest_profile
+from planner.motion.ocp_problem import (  # noqa: F401 -- re-exported for callers and tests
+    _MODELS,
+    SMOOTHING,
+    TORQUE_MODES,
+    MoveProblem,
+    get_model,
+    integrate,
+    project_terminal,
+)
+from planner.motion.request import MoveRequest
+from planner.motion.ruckig_backend import RuckigBackend, ruckig_profile
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class OcpBackend:
+    """The OCP backend. Holds only its configuration: picklable; the solvers are per process.
+
+    n_intervals : int -- grid size N
+    torque_margin : float -- torque limits are enforced at the knots this far (relative) below
+        the limit, so that the dense samples between knots hold them
+    skip_gap : float -- see the module docstring
+    ipopt : tuple of (name, value) -- IPOPT options over the defaults of `ocp_model.build`
+    retry_ipopt : tuple of (name, value) -- the options of a second try when IPOPT fails
+        (the exact Hessian of the torque rows), before falling back to ruckig
+    """
+
+    n_intervals: int = 16
+    torque_margin: float = 0.02
+    skip_gap: float = 2e-3
+    name: str = "ocp"
+    ipopt: tuple = ()
+    retry_ipopt: tuple = (("exact_torque_hessian", True),)
+    fallback: RuckigBackend = field(default_factory=RuckigBackend)
+
+    def prepare(self, robot: RobotModel) -> None:
+        """Build (or fetch) every NLP variant for this robot now, e.g. in a worker's
+        initialiser, so that no move pays for a build."""
+        for velocity in (False, True):
+            for torque in TORQUE_MODES:
+                for opts in (self.ipopt, self.ipopt + self.retry_ipopt):
+                    get_model(robot, self.n_intervals, velocity, torque, opts)
+
+    def plan(self, request: MoveRequest) -> Move:
+        started = time.perf_counter()
+        check_static(request, self.name)
+        if np.array_equal(request.current_q, request.target_q):
+            return finish(request, rest_profile(request.current_q), self.name, "optimal",
+                          started)
+        lim = request.limits
+        try:
+            warm = ruckig_profile(request.current_q, request.target_q, lim.velocity,
+                                  lim.acceleration, lim.jerk)
+        except ValueError as exc:
+            raise infeasible(request, self.name, f"warm start: {exc}") from exc
+        problem = MoveProblem(self, request, warm)
+        gap = problem.warm_start_gap()
+        if gap is not None:
+            try:
+                return finish(request, warm, self.name, "warm_start_optimal", started,
+                              {"objective_gap": gap}, problem.tm)
+            except RivetplanError:
+                pass  # e.g. ruckig breaks a torque limit: solve the OCP
+        try:
+            return problem.solve_lazy_torque(started)
+        except RivetplanError as exc:
+            reason = exc.message
+        move = self.fallback.plan(request)
+        logger.warning("ocp fell back to ruckig: %s; request %s", reason, request.to_json())
+        return Move(
+            request=move.request,
+            profile=move.profile,
+            backend="ruckig",
+            status=f"ocp_fallback ({reason}); ruckig {move.status}",
+            residual=move.residual,
+            solve_time_s=time.perf_counter() - started,
+            info={**move.info, "ocp_failure": reason},
+        )

@@ -1,0 +1,398 @@
+"""The CasADi NLP behind the OCP backend: built once per robot, grid size and constraint set,
+solved per move with new parameters and bounds.
+
+Per move, L = max_j |target_j - current_j| [rad] and T_ref = ruckig's time [s] scale the
+problem: t~ = t / T_ref, q~ = (q - current) / L, a~ = qdd T_ref^2 / L. The move has N equal
+intervals of length h~ = T~ / N (T~ free) with constant jerk, i.e. piecewise-linear
+acceleration: the unknowns are the knot accelerations a~_1 .. a~_{N-1} (a~_0 = a~_N = 0: at
+rest at both ends), and everything else follows in closed form from the hat functions:
+
+    jerk on interval k  = (a~_{k+1} - a~_k) / h~                     (in units L / T_ref^3)
+    qd~ at knot k       = h~ (sum_{m<k} a~_m + a~_k / 2)
+    q~ at knot k        = h~^2 (sum_{m<k} (k - m) a~_m + a~_k / 6)
+    arrival             : sum_m a~_m = 0 (at rest), h~^2 sum_m (N - m) a~_m = d~ (on target).
+
+Decision vector w = [T~, a~ ((N-1) x 3, row-major), Z (Re z_i, Im z_i of the three modes at
+arrival, over z_ref), s (the residual bound's slack)] and, in the exact-torque variant, the
+lifted knot states x = (q~_k, qd~_k), k = 1 .. N-1 ((N-1) x 6), which keep the torque rows
+sparse. Constraints g, in this order (`OcpLayout`):
+
+1. jerk: -kappa h~ <= a~_{k+1} - a~_k <= kappa h~, kappa = j_max T_ref^3 / L, as two rows
+   linear in w each (6 N; the quotient form (a~_{k+1} - a~_k) / h~ made IPOPT regularise a
+   non-convex Hessian and crawl on a few torque-limited moves);
+2. arrival at rest on the target (6);
+3. modal state at arrival: Z - z(a~, T~) / z_ref = 0 (6), z below;
+4. residual tip amplitude at arrival, sum_i c_i sqrt(|z_i|^2 / w_di^2 + eps_i^2) / tol - s
+   <= fraction (1): |z_i| / w_di is the amplitude of mode i, c_i = |J phi_i|; eps_i smooths
+   the root; s >= 0 is a slack priced in the objective (an exact penalty: s = 0 whenever the
+   bound can be met at a price below w_slack), so the NLP is always feasible;
+5. (exact torque) the lifted knot states: qd~_k = qd~_{k-1} + h~ (a~_{k-1} + a~_k) / 2 and
+   q~_k = q~_{k-1} + h~ qd~_{k-1} + h~^2 (a~_{k-1} / 3 + a~_k / 6) (6 (N-1)), with the joint
+   range as bounds on q~_k;
+6. (optional) velocity at the knots and inside every interval: qd~_k and qd~_k + a~_k h~ / 2
+   in [-v~, v~] (6 (N-1); lifted: qd~_k is a bounded variable, 3 (N-1) rows); this holds
+   |qd| <= v everywhere: inside an interval qd peaks only where qdd crosses zero, and then by
+   at most qdd_k h / 2 above qd_k;
+7. (optional) torque / tau_max at the knots 1 .. N-1 and the interval midpoints
+   (3 (2N - 1), `torque_points`), either
+   - linearised: M_j qdd_j + b_j with M_j = M(q_j), b_j = H(q_j, qd_j) + G(q_j) of a previous
+     iterate, parameters (the rows are linear in a~; the backend re-linearises), or
+   - exact: the CasADi Lagrangian (`dynamics.rigid_body.casadi_dynamics`) of the lifted
+     states. Joint 1 turns about the gravity axis, so the rigid-body torque does not depend on
+     q1 and is evaluated at q1 = 0 (checked numerically at build time; where it does not
+     hold, the full pose is used). IPOPT gets the Hessian of the Lagrangian without the
+     torque rows' curvature (their Jacobian is exact) unless asked for the exact one: the
+     torque Hessian was three quarters of the solve time and the iterations hardly change.
+Acceleration limits are bounds on a~ (exact: acceleration is piecewise linear).
+Objective: T~ + (w_vib / T_ref) E / E_tol + w_jerk int (j / j_max)^2 dt~ + (w_slack / T_ref) s.
+
+Residual vibration (MODEL.md): eta_i'' + 2 zeta w_i eta_i' + w_i^2 eta_i = f_i(t) with
+f = -Phi^T M qdd(t). With lambda = -sigma + i w_d the complex state z' = lambda z + f (eta =
+Im z / w_d, eta' = Im(lambda z) / w_d) propagates exactly over an interval with piecewise-linear
+forcing: z_{k+1} = E z_k + alpha f_k + beta f_{k+1}, E = e^{lambda h}, alpha = h (phi1 - phi2),
+beta = h phi2, phi1(x) = (e^x - 1) / x, phi2(x) = (e^x - 1 - x) / x^2 at x = lambda h (series
+for small |x|): the first-order-hold closed form of `dynamics.response.motion_response`.
+From rest, z_N = sum_m f_m E^{N-1-m} (alpha + beta E).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from dynamics.rigid_body import casadi_dynamics
+from dynamics.robot import RobotModel
+
+logger = logging.getLogger(__name__)
+
+SERIES_BELOW = 1e-2  # |lambda h| below which phi1, phi2 use their Taylor series
+
+# parameter vector layout (name, size)
+PARAMS = (
+    ("q0", 3),  # current pose [rad]
+    ("scale", 1),  # L [rad]
+    ("t_ref", 1),  # T_ref [s]
+    ("delta", 3),  # (target - current) / L
+    ("kappa", 3),  # j_max T_ref^3 / L per joint
+    ("tau_max", 3),  # torque limits [N m] (already with the margin)
+    ("omega", 3),  # modal frequencies at the target [rad/s]
+    ("participation", 9),  # Phi^T M at the target, row-major
+    ("mode_tip", 3),  # |J phi_i| [m]
+    ("zeta", 1),
+    ("tol", 1),  # residual tolerance [m]
+    ("eps", 3),  # smoothing of each amplitude in the bound [modal amplitude]
+    ("e_tol", 1),  # energy normalisation [J]
+    ("z_ref", 1),  # modal-state scale
+    ("w_vib", 1),  # vibration weight / T_ref
+    ("w_jerk", 1),  # jerk weight (relative to the move time)
+    ("w_slack", 1),  # price of the residual bound's slack / T_ref
+)
+
+
+def param_slices() -> dict[str, slice]:
+    out, at = {}, 0
+    for name, size in PARAMS:
+        out[name] = slice(at, at + size)
+        at += size
+    return out
+
+
+N_PARAMS = sum(size for _, size in PARAMS)
+
+
+@dataclass(frozen=True)
+class OcpLayout:
+    """Where things sit in w and g (see the module docstring); empty slices when left out."""
+
+    n: int
+    n_w: int
+    n_g: int
+    a: slice
+    z: slice
+    slack: slice
+    x: slice
+    g_jerk: slice
+    g_end: slice
+    g_modal: slice
+    g_res: slice
+    g_lift: slice
+    g_vel: slice
+    g_tau: slice
+
+    @property
+    def lifted(self) -> bool:
+        return self.x.stop > self.x.start
+
+
+def _slices(sizes) -> list[slice]:
+    ends = np.cumsum(sizes)
+    return [slice(int(e - s), int(e)) for s, e in zip(sizes, ends, strict=True)]
+
+
+def layout(n: int, velocity: bool, torque: bool, linear: bool = False) -> OcpLayout:
+    lifted = torque and not linear
+    n_a, n_x = 3 * (n - 1), (6 * (n - 1) if lifted else 0)
+    _, a, z, slack, x = _slices([1, n_a, 6, 1, n_x])
+    n_vel = 0 if not velocity else (3 if lifted else 6) * (n - 1)
+    groups = _slices([6 * n, 6, 6, 1, n_x, n_vel, 3 * (2 * n - 1) if torque else 0])
+    return OcpLayout(n, 8 + n_a + n_x, groups[-1].stop, a, z, slack, x, *groups)
+
+
+@dataclass
+class OcpModel:
+    """A built solver and its companions (not picklable: rebuilt per process).
+
+    solver : ca.Function -- nlpsol('ipopt'); inputs x0, p, lbx, ubx, lbg, ubg
+    residual : ca.Function -- (w, p) -> (tip amplitude [m], energy [J]) as the NLP sees them
+    lay : OcpLayout; build_s : float, [s]
+    """
+
+    solver: ca.Function
+    residual: ca.Function
+    lay: OcpLayout
+    build_s: float
+
+
+def _cmul(a, b):
+    return (a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0])
+
+
+def _cdiv(a, b):
+    den = b[0] ** 2 + b[1] ** 2
+    return ((a[0] * b[0] + a[1] * b[1]) / den, (a[1] * b[0] - a[0] * b[1]) / den)
+
+
+def _phi12(xr, xi):
+    """phi1(x), phi2(x) for complex x = xr + i xi, as (re, im) pairs."""
+    ex = (ca.exp(xr) * ca.cos(xi), ca.exp(xr) * ca.sin(xi))
+    x = (xr, xi)
+    exact1 = _cdiv((ex[0] - 1, ex[1]), x)
+    exact2 = _cdiv((ex[0] - 1 - xr, ex[1] - xi), _cmul(x, x))
+    p, s1, s2 = (1.0, 0.0), (0.0, 0.0), (0.0, 0.0)
+    fact1, fact2 = 1.0, 2.0
+    for k in range(6):  # phi1 = sum x^k / (k+1)!, phi2 = sum x^k / (k+2)!
+        s1 = (s1[0] + p[0] / fact1, s1[1] + p[1] / fact1)
+        s2 = (s2[0] + p[0] / fact2, s2[1] + p[1] / fact2)
+        p = _cmul(p, x)
+        fact1 *= k + 2
+        fact2 *= k + 3
+    small = xr**2 + xi**2 < SERIES_BELOW**2
+    pick = [ca.if_else(small, s, e) for s, e in zip(s1 + s2, exact1 + exact2, strict=True)]
+    return (pick[0], pick[1]), (pick[2], pick[3])
+
+
+def _torque_function(robot: RobotModel):
+    """tau(q, qd, qdd) as SX: the CasADi Lagrangian at q1 = 0 when the torque does not depend
+    on q1 (joint 1 about the gravity axis), else at the full pose."""
+    dyn = casadi_dynamics(robot)
+    rng = np.random.default_rng(0)
+    states = rng.uniform(-2, 2, size=(8, 3, 3))
+    shifted = states.copy()
+    shifted[:, 0, 0] = rng.uniform(-3, 3, size=8)
+    ref = np.array([dyn.inverse_dynamics(*s).full().ravel() for s in states])
+    moved = np.array([dyn.inverse_dynamics(*s).full().ravel() for s in shifted])
+    if not np.allclose(ref, moved, rtol=1e-12, atol=1e-9 * max(1.0, np.abs(ref).max())):
+        return dyn.inverse_dynamics
+
+    def at_q1_zero(q, qd, qdd):
+        return dyn.inverse_dynamics(ca.vertcat(0, q[1], q[2]), qd, qdd)
+
+    return at_q1_zero
+
+
+def torque_points(n: int) -> np.ndarray:
+    """Where the torque rows sit, as fractions of the move time: knots 1 .. n-1, then the
+    interval midpoints 0 .. n-1; shape (2n - 1,)."""
+    return np.concatenate([np.arange(1, n), np.arange(n) + 0.5]) / n
+
+
+def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
+          ipopt_options: dict | None = None, exact_torque_hessian: bool = False,
+          linear_torque: bool = False) -> OcpModel:
+    """Build the parametric NLP (module docstring) for `robot` with `n` intervals; `velocity`
+    and `torque` include those constraint groups. With `linear_torque` the torque rows are
+    M_j qdd_j + b_j at the `torque_points`, M_j (3, 3) and b_j (3,) parameters appended to p
+    (12 per point, row-major M then b): the dynamics linearised about a previous iterate."""
+    started = time.perf_counter()
+    linear = torque and linear_torque
+    lay = layout(n, velocity, torque, linear)
+    w = ca.SX.sym("w", lay.n_w)
+    n_lin = 12 * (2 * n - 1) if linear else 0
+    p = ca.SX.sym("p", N_PARAMS + n_lin)
+    ps = {k: p[s] for k, s in param_slices().items()}
+    t_s = w[0]
+    h = t_s / n
+    a_in = ca.reshape(w[lay.a], 3, n - 1).T  # (n-1, 3)
+    acc = [ca.SX.zeros(1, 3)] + [a_in[k, :] for k in range(n - 1)] + [ca.SX.zeros(1, 3)]
+    kappa = ps["kappa"].T
+
+    jerk = [(acc[k + 1] - acc[k]) / h for k in range(n)]
+    kappa_h = kappa * h  # the jerk limit as a bound on the knot difference: linear rows
+    g_jerk = ca.vertcat(*[ca.horzcat(acc[k + 1] - acc[k] - kappa_h,
+                                     acc[k + 1] - acc[k] + kappa_h).T for k in range(n)])
+    g_end = ca.vertcat(
+        sum(acc[1:n]).T,
+        (h**2 * sum((n - m) * acc[m] for m in range(1, n))).T,
+    )
+
+    # modal state at arrival
+    zeta, omega, z_ref = ps["zeta"], ps["omega"], ps["z_ref"]
+    sigma = zeta * omega
+    wd = omega * ca.sqrt(1 - zeta**2)
+    h_phys = h * ps["t_ref"]
+    part = ca.reshape(ps["participation"], 3, 3).T
+    f_scale = ps["scale"] / ps["t_ref"] ** 2 / z_ref
+    forces = [-(part @ acc[m].T) * f_scale for m in range(n + 1)]
+    z_rows, tip, energy = [], 0, 0
+    for i in range(3):
+        f1, f2 = _phi12(-sigma[i] * h_phys, wd[i] * h_phys)
+        alpha = (h_phys * (f1[0] - f2[0]), h_phys * (f1[1] - f2[1]))
+        beta = (h_phys * f2[0], h_phys * f2[1])
+        zr, zi = 0, 0
+        for m in range(1, n):
+            steps = n - 1 - m
+            decay = ca.exp(-sigma[i] * h_phys * steps)
+            ep = (decay * ca.cos(wd[i] * h_phys * steps), decay * ca.sin(wd[i] * h_phys * steps))
+            e1 = (decay * ca.exp(-sigma[i] * h_phys) * ca.cos(wd[i] * h_phys * (steps + 1)),
+                  decay * ca.exp(-sigma[i] * h_phys) * ca.sin(wd[i] * h_phys * (steps + 1)))
+            c = (alpha[0] * ep[0] - alpha[1] * ep[1] + beta[0] * e1[0] - beta[1] * e1[1],
+                 alpha[0] * ep[1] + alpha[1] * ep[0] + beta[0] * e1[1] + beta[1] * e1[0])
+            zr += c[0] * forces[m][i]
+            zi += c[1] * forces[m][i]
+        zw_r, zw_i = w[lay.z.start + 2 * i], w[lay.z.start + 2 * i + 1]
+        z_rows += [zw_r - zr, zw_i - zi]
+        zr_phys, zi_phys = zw_r * z_ref, zw_i * z_ref
+        tip += ps["mode_tip"][i] * ca.sqrt(
+            (zr_phys**2 + zi_phys**2) / wd[i] ** 2 + ps["eps"][i] ** 2
+        )
+        eta = zi_phys / wd[i]
+        eta_d = (-sigma[i] * zi_phys + wd[i] * zr_phys) / wd[i]
+        energy += 0.5 * (eta_d**2 + omega[i] ** 2 * eta**2)
+    g_modal = ca.vertcat(*z_rows)
+    slack = w[lay.slack.start]
+    g_res = tip / ps["tol"] - slack
+
+    groups = [g_jerk, g_end, g_modal, g_res]
+    if lay.lifted:
+        xs = ca.reshape(w[lay.x], 6, n - 1).T
+        pos = [ca.SX.zeros(1, 3)] + [xs[k, 0:3] for k in range(n - 1)]
+        vel = [ca.SX.zeros(1, 3)] + [xs[k, 3:6] for k in range(n - 1)]
+        lift = []
+        for k in range(1, n):
+            lift.append((vel[k] - vel[k - 1] - h * (acc[k - 1] + acc[k]) / 2).T)
+            lift.append((pos[k] - pos[k - 1] - h * vel[k - 1]
+                         - h**2 * (acc[k - 1] / 3 + acc[k] / 6)).T)
+        groups.append(ca.vertcat(*lift))
+    if velocity and lay.lifted:  # qd~_k itself is bounded as a variable
+        groups.append(ca.vertcat(*[(vel[k] + acc[k] * h / 2).T for k in range(1, n)]))
+    elif velocity:  # qd~_k = h~ (S_{k-1} + a~_k / 2), qd~_k + a~_k h~ / 2 = h~ S_k
+        cum, rows = ca.SX.zeros(1, 3), []
+        for k in range(1, n):
+            rows.append(ca.horzcat(h * (cum + acc[k] / 2), h * (cum + acc[k])).T)
+            cum = cum + acc[k]
+        groups.append(ca.vertcat(*rows))
+    if linear:
+        lin = ca.reshape(p[N_PARAMS:], 12, 2 * n - 1)  # column j: M_j row-major, then b_j
+        points = [acc[k] for k in range(1, n)] + [(acc[k] + acc[k + 1]) / 2 for k in range(n)]
+        rows = []
+        for j, a_p in enumerate(points):
+            m_j = ca.reshape(lin[0:9, j], 3, 3).T
+            qddot = ps["scale"] / ps["t_ref"] ** 2 * a_p.T
+            rows.append((m_j @ qddot + lin[9:12, j]) / ps["tau_max"])
+        groups.append(ca.vertcat(*rows))
+    elif torque:
+        inverse_dynamics = _torque_function(robot)
+
+        def tau(p_, v_, a_):
+            q = ps["q0"] + ps["scale"] * p_.T
+            return inverse_dynamics(
+                q, ps["scale"] / ps["t_ref"] * v_.T, ps["scale"] / ps["t_ref"] ** 2 * a_.T
+            ) / ps["tau_max"]
+
+        rows = [tau(pos[k], vel[k], acc[k]) for k in range(1, n)]
+        for k in range(n):  # interval midpoints, from the left knot (exact for linear qdd)
+            rows.append(tau(
+                pos[k] + vel[k] * h / 2 + h**2 * (5 * acc[k] + acc[k + 1]) / 48,
+                vel[k] + h * (3 * acc[k] + acc[k + 1]) / 8,
+                (acc[k] + acc[k + 1]) / 2,
+            ))
+        groups.append(ca.vertcat(*rows))
+    g = ca.vertcat(*groups)
+
+    jerk_sq = sum(ca.sumsqr(jerk[k] / kappa) for k in range(n)) * h  # int (j/j_max)^2 dt~
+    objective = (
+        t_s
+        + ps["w_vib"] * energy / ps["e_tol"]
+        + ps["w_jerk"] * jerk_sq
+        + ps["w_slack"] * slack
+    )
+    opts = {
+        "ipopt.print_level": 0,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "ipopt.tol": 1e-5,
+        "ipopt.constr_viol_tol": 1e-6,  # the arrival is made exact afterwards (projection)
+        "ipopt.max_iter": 100,
+        "ipopt.mu_strategy": "adaptive",
+        "ipopt.adaptive_mu_globalization": "kkt-error",  # the default cycled on a few moves
+        # the warm start is near the optimum: start the barrier low, keep the point as given
+        "ipopt.mu_init": 1e-3,
+        "ipopt.warm_start_init_point": "yes",
+        "ipopt.bound_relax_factor": 0.0,
+        "error_on_fail": False,
+    }
+    opts.update(ipopt_options or {})
+    if torque and not linear and not exact_torque_hessian:
+        # the Hessian of the Lagrangian without the torque rows' curvature (their first
+        # derivatives stay exact): the torque Hessian is most of the cost, and IPOPT converges
+        # with this approximation (slower only while torque constraints are active)
+        lam_f = ca.SX.sym("lam_f")
+        lam_g = ca.SX.sym("lam_g", lay.n_g)
+        keep = ca.vertcat(*groups[:-1])
+        lag = lam_f * objective + ca.dot(lam_g[: keep.shape[0]], keep)
+        hess = ca.triu(ca.hessian(lag, w)[0])
+        opts["hess_lag"] = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess],
+                                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": objective, "g": g}, opts)
+    residual = ca.Function("residual", [w, p], [tip, energy])
+    model = OcpModel(solver, residual, lay, time.perf_counter() - started)
+    logger.info("built the OCP (N = %d, velocity %s, torque %s: %d variables, %d constraints) "
+                "in %.2f s", n, velocity, torque, lay.n_w, lay.n_g, model.build_s)
+    return model
+
+
+def pack_params(**values) -> np.ndarray:
+    """The parameter vector from named values (see PARAMS)."""
+    p = np.empty(N_PARAMS)
+    for name, sl in param_slices().items():
+        p[sl] = np.ravel(values[name])
+    return p
+
+
+def modal_coefficients(omega, zeta: float, h: float):
+    """One interval's modal transition in numpy: E, alpha, beta, each complex (3,) (omega (3,)
+    [rad/s], h [s]): z_{k+1} = E z_k + alpha f_k + beta f_{k+1}, as in the NLP."""
+    omega = np.asarray(omega, dtype=float)
+    lam = -zeta * omega + 1j * omega * np.sqrt(1 - zeta**2)
+    x = lam * h
+    ex = np.exp(x)
+    small = np.abs(x) < SERIES_BELOW
+    xs = np.where(small, 1.0, x)
+    phi1 = np.where(small, 1 + x / 2 + x**2 / 6 + x**3 / 24 + x**4 / 120 + x**5 / 720,
+                    (ex - 1) / xs)
+    phi2 = np.where(small, 0.5 + x / 6 + x**2 / 24 + x**3 / 120 + x**4 / 720 + x**5 / 5040,
+                    (ex - 1 - x) / xs**2)
+    return ex, h * (phi1 - phi2), h * phi2
+
+
+def arrival_coefficients(omega, zeta: float, h, n: int) -> np.ndarray:
+    """c, complex (..., n - 1, 3) for intervals h [s] of shape (...): z_N,i = sum_m
+    c[m-1, i] f_m,i for the knot forcing f_1 .. f_{n-1}."""
+    h = np.asarray(h, dtype=float)[..., None]
+    ex, alpha, beta = modal_coefficients(omega, zeta, h)  # (..., 3)
+    steps = (n - 1 - np.arange(1, n))[:, None]  # (n-1, 1)
+    return ex[..., None, :] ** steps * (alpha + beta * ex)[..., None, :]

@@ -1,0 +1,482 @@
+"""One OCP move: its parameters and bounds for the cached NLPs (`ocp_model`), its warm start,
+the staged solve (lazy torque and joint range), and the exact arrival projection.
+
+The NLP variants are cached per process (`get_model`), keyed by the robot's rigid-body
+dynamics, the grid size, the constraint groups and the IPOPT options.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from dynamics.errors import InfeasibleMotionError, LimitViolation
+from dynamics.response import motion_response
+from dynamics.rigid_body import casadi_dynamics
+from dynamics.robot import RobotModel
+from planner.motion import ocp_model
+from planner.motion.base import finish, infeasible
+from planner.motion.move import Move, Profile, fast_target_modes
+from planner.motion.request import MoveRequest
+
+if TYPE_CHECKING:
+    from planner.motion.ocp import OcpBackend
+
+logger = logging.getLogger(__name__)
+
+BOUND_SHRINK = 1e-6  # velocity and acceleration bounds sit this far (relative) inside
+JERK_SHRINK = 1e-5  # the jerk rows (linear, IPOPT may violate them by 1e-6) sit this far inside
+SMOOTHING = 0.02  # the residual bound is conservative by at most this fraction of the tol
+SLACK_PRICE_S = 1.0  # [s] per tolerance of residual above the bound (an exact penalty)
+LINEAR_ROUNDS = 3  # re-linearisations of the torque rows before the exact NLP
+MARGIN_RETRIES = 2  # re-solves with a wider torque margin after a torque violation
+START_SLACK = 1.0  # the warm start may exceed jerk and acceleration limits by this factor
+_MODELS: dict[tuple, ocp_model.OcpModel] = {}
+_METRICS: dict[int, np.ndarray] = {}
+
+
+def _jerk_metric_inverse(n: int) -> np.ndarray:
+    """Inverse of D^T D for the knot accelerations (3 (n-1),), D their differences (the jerk,
+    with a~_0 = a~_N = 0), joints interleaved as in w: the least-change-of-jerk metric."""
+    if n not in _METRICS:
+        d = np.zeros((n, n - 1))
+        d[np.arange(n - 1), np.arange(n - 1)] = 1.0
+        d[np.arange(1, n), np.arange(n - 1)] = -1.0
+        q1 = np.linalg.inv(d.T @ d)
+        _METRICS[n] = np.kron(q1, np.eye(3))
+    return _METRICS[n]
+
+
+def _dynamics_key(robot: RobotModel) -> str:
+    d = robot.to_dict()
+    return repr({k: d[k] for k in ("masses", "lengths", "com", "inertia", "gravity")})
+
+
+_MAPPED: dict[tuple, object] = {}
+
+
+def _mapped_dynamics(robot: RobotModel, n: int):
+    """The CasADi inverse dynamics mapped over n column states (cached)."""
+    key = (_dynamics_key(robot), n)
+    if key not in _MAPPED:
+        _MAPPED[key] = casadi_dynamics(robot).inverse_dynamics.map(n)
+    return _MAPPED[key]
+
+
+TORQUE_MODES = ("none", "linear", "exact")
+
+
+def get_model(robot: RobotModel, n: int, velocity: bool, torque: str,
+              ipopt: tuple = ()) -> ocp_model.OcpModel:
+    """The cached NLP for this robot's rigid-body dynamics, grid size, constraint groups and
+    IPOPT options (built on first use in each process). torque: "none", "linear" (the torque
+    rows linearised about an iterate, parameters) or "exact" (the CasADi dynamics, lifted
+    knot states). The pseudo-option "exact_torque_hessian" gives the exact variant the
+    torque rows' curvature in its Hessian."""
+    key = (_dynamics_key(robot), n, velocity, torque, ipopt)
+    model = _MODELS.get(key)
+    if model is None:
+        opts = dict(ipopt)
+        exact = bool(opts.pop("exact_torque_hessian", False))
+        model = _MODELS[key] = ocp_model.build(
+            robot, n, velocity, torque != "none", opts, exact, linear_torque=torque == "linear"
+        )
+    return model
+
+
+class MoveProblem:
+    """One move's parameters, bounds and warm start for the cached NLPs, and its solve."""
+
+    def __init__(self, backend: OcpBackend, request: MoveRequest, warm: Profile):
+        """backend : OcpBackend (its configuration); warm : ruckig's time-optimal profile."""
+        self.backend, self.request, self.warm = backend, request, warm
+        self.n = backend.n_intervals
+        lim, opt = request.limits, request.options
+        self.q0 = request.current_q
+        delta = request.distance
+        self.scale = float(np.max(np.abs(delta)))
+        self.t_ref = warm.duration
+        self.tm = fast_target_modes(request.robot, request.target_q)
+        tip = self.tm.mode_tip
+        tol = opt.settle_tolerance_m
+        # scales: the first mode's, unless the tip hardly sees it (then the most visible one);
+        # a mode the tip does not see at all gets a nominal scale (its amplitude costs nothing)
+        visible = tip > 1e-9 * max(float(tip.max()), 1e-300)
+        ref = 0 if visible[0] else int(np.argmax(tip))
+        tip_ref = float(tip[ref]) if tip[ref] > 0 else 1.0
+        self.e_tol = 0.5 * self.tm.omega[ref] ** 2 * (tol / tip_ref) ** 2
+        self.z_ref = tol * self.tm.omega[ref] / tip_ref
+        eps_tip = np.where(visible, tip, tip_ref)
+        self.kappa = lim.jerk * self.t_ref**3 / self.scale
+        self.delta_scaled = delta / self.scale
+        self.position_margin = 0.0  # [rad], widened after a joint-range violation
+        self.a_scale = self.t_ref**2 / self.scale  # physical qdd -> a~
+        period = 2 * math.pi / self.tm.omega[0]
+        self.t_max = self.t_ref + max(self.t_ref, 2.0 * period)  # [s]
+        # any rest-to-rest move of time T within the acceleration and jerk limits peaks below
+        # a T / 2 - a^2 / (2 j): without a chance of reaching the limit, leave velocity out
+        peak = lim.acceleration * self.t_max / 2 - lim.acceleration**2 / (2 * lim.jerk)
+        self.velocity = bool(np.any(peak >= lim.velocity * (1 - BOUND_SHRINK)))
+        self.params = ocp_model.pack_params(
+            q0=self.q0,
+            scale=self.scale,
+            t_ref=self.t_ref,
+            delta=self.delta_scaled,
+            kappa=self.kappa * (1.0 - JERK_SHRINK),
+            tau_max=lim.torque * (1.0 - backend.torque_margin),
+            omega=self.tm.omega,
+            participation=self.tm.participation,
+            mode_tip=tip,
+            zeta=opt.zeta,
+            tol=tol,
+            eps=SMOOTHING * tol / (3.0 * eps_tip),
+            e_tol=self.e_tol,
+            z_ref=self.z_ref,
+            w_vib=opt.vibration_weight_s / self.t_ref,
+            w_jerk=opt.jerk_weight,
+            w_slack=SLACK_PRICE_S / self.t_ref,
+        )
+
+    def warm_start_gap(self) -> float | None:
+        """Relative objective gap of ruckig's move if it satisfies the residual bound, and that
+        gap is below skip_gap; else None (T >= ruckig's time bounds the OCP's objective)."""
+        opt = self.request.options
+        res = motion_response(self.tm, opt.zeta, self.warm.knots, self.warm.qdd)
+        if res.tip_amplitude > opt.residual_fraction * opt.settle_tolerance_m:
+            return None
+        jerk_int = float(np.sum(np.diff(self.warm.knots)[:, None]
+                                * (self.warm.jerk / self.request.limits.jerk) ** 2))
+        extra = opt.vibration_weight_s * res.energy / self.e_tol + opt.jerk_weight * jerk_int
+        gap = extra / self.t_ref
+        return gap if gap <= self.backend.skip_gap else None
+
+    def bounds(self, lay: ocp_model.OcpLayout):
+        lim = self.request.limits
+        keep = 1.0 - BOUND_SHRINK
+        lbx, ubx = np.full(lay.n_w, -np.inf), np.full(lay.n_w, np.inf)
+        lbx[0], ubx[0] = 1.0, self.t_max / self.t_ref
+        a_max = np.tile(lim.acceleration * self.a_scale * keep, self.n - 1)
+        lbx[lay.a], ubx[lay.a] = -a_max, a_max
+        lbx[lay.slack] = 0.0
+        lbg, ubg = np.zeros(lay.n_g), np.zeros(lay.n_g)
+        # rows per interval: (d - kappa h, d + kappa h) for the three joints: <= 0, >= 0
+        rows = np.tile(np.concatenate([np.full(3, -np.inf), np.zeros(3)]), self.n)
+        lbg[lay.g_jerk] = rows
+        ubg[lay.g_jerk] = np.tile(np.concatenate([np.zeros(3), np.full(3, np.inf)]), self.n)
+        end = np.concatenate([np.zeros(3), self.delta_scaled])
+        lbg[lay.g_end], ubg[lay.g_end] = end, end
+        frac = self.request.options.residual_fraction
+        lbg[lay.g_res], ubg[lay.g_res] = -np.inf, (frac if math.isfinite(frac) else np.inf)
+        v = lim.velocity * self.t_ref / self.scale * keep
+        n_vel = lay.g_vel.stop - lay.g_vel.start
+        if n_vel:
+            lbg[lay.g_vel], ubg[lay.g_vel] = -np.tile(v, n_vel // 3), np.tile(v, n_vel // 3)
+        if lay.lifted:
+            robot = self.request.robot
+            pm = self.position_margin  # [rad] inside the joint range at the knots
+            lo = np.concatenate([(robot.joint_min + pm - self.q0) / self.scale, -v])
+            hi = np.concatenate([(robot.joint_max - pm - self.q0) / self.scale, v])
+            lbx[lay.x], ubx[lay.x] = np.tile(lo, self.n - 1), np.tile(hi, self.n - 1)
+        lbg[lay.g_tau], ubg[lay.g_tau] = -1.0, 1.0
+        return lbx, ubx, lbg, ubg
+
+    # -- warm start ---------------------------------------------------------------------------
+    def _constraints(self, t_scaled: np.ndarray):
+        """The linear equalities of an exact, residual-free arrival (at rest, on target, z = 0)
+        for each fixed T~ of t_scaled (K,): matrices (K, 12, 3 (N-1)) over a~ (row-major) and
+        the right-hand side (12,)."""
+        n, k = self.n, t_scaled.size
+        h = t_scaled / n  # (K,)
+        m = np.arange(1, n)
+        cmat = np.zeros((k, 12, n - 1, 3))
+        for j in range(3):
+            cmat[:, 2 * j, :, j] = 1.0
+            cmat[:, 2 * j + 1, :, j] = h[:, None] ** 2 * (n - m)
+        coef = ocp_model.arrival_coefficients(self.tm.omega, self.request.options.zeta,
+                                              h * self.t_ref, n)  # (K, n-1, modes)
+        force = -self.tm.participation / self.a_scale  # (mode, joint) per unit a~
+        for i in range(3):
+            c = coef[:, :, i, None] * force[i][None, None, :]  # (K, n-1, joints)
+            cmat[:, 6 + 2 * i] = c.real
+            cmat[:, 7 + 2 * i] = c.imag
+        rhs = np.zeros(12)
+        rhs[1:6:2] = self.delta_scaled
+        return cmat.reshape(k, 12, 3 * (n - 1)), rhs
+
+    def _ruckig_on_grid(self) -> np.ndarray:
+        """ruckig's knot accelerations on the grid, scaled, at T~ = 1: (N - 1, 3)."""
+        t = np.linspace(0.0, self.warm.duration, self.n + 1)[1:-1]
+        return self.warm.evaluate(t)[2] * self.a_scale
+
+    def torque_scale(self, samples: int = 48, margin: float = 0.03) -> float:
+        """ruckig's time scale for torque on a coarse grid, with a margin: > 1 predicts that
+        the OCP's move needs the torque constraints (t -> k t: tau = G + (tau - G) / k^2)."""
+        t = np.linspace(0.0, self.warm.duration, samples)
+        q, qd, qdd, _ = self.warm.evaluate(t)
+        zero = np.zeros_like(q)
+        both = _mapped_dynamics(self.request.robot, 2 * samples)(
+            np.vstack([q, q]).T, np.vstack([qd, zero]).T, np.vstack([qdd, zero]).T
+        ).full().T  # the CasADi twin: a prediction only; the validator uses Newton-Euler
+        tau, g = both[:samples], both[samples:]
+        d = tau - g
+        cap = self.request.limits.torque * (1.0 - margin)
+        room = np.where(d > 0, cap - g, cap + g)
+        if np.any(room <= 0):
+            return math.inf
+        need = float((np.abs(d) / room).max())
+        return 1.0 if need <= 1.0 else math.sqrt(need)
+
+    def initial_guess(self, lay: ocp_model.OcpLayout, t_min: float = 1.0,
+                      ) -> tuple[np.ndarray, float]:
+        """ruckig's accelerations, slowed to T~ >= t_min and moved (least change of jerk) onto
+        an exact, residual-free arrival, at the smallest T~ of a grid where that keeps the
+        jerk and acceleration within START_SLACK of the limits; -> (w0, T~)."""
+        base = self._ruckig_on_grid()
+        n = self.n
+        t_top = self.t_max / self.t_ref
+        grid = np.concatenate([np.linspace(1.0, 1.5, 26)[1:], np.linspace(1.5, t_top, 12)[1:]])
+        grid = grid[(grid <= t_top) & (grid >= t_min)]
+        if grid.size == 0:
+            grid = np.array([min(max(t_min, 1.0), t_top)])
+        cmat, rhs = self._constraints(grid)
+        qinv = _jerk_metric_inverse(n)  # (3(n-1), 3(n-1))
+        a0 = base.ravel()[None, :] / grid[:, None] ** 2  # (K, 3(n-1))
+        cq = cmat @ qinv  # (K, 12, 3(n-1))
+        gram = cq @ np.swapaxes(cmat, 1, 2)  # (K, 12, 12)
+        miss = np.einsum("kij,kj->ki", cmat, a0) - rhs
+        lagr = np.linalg.solve(gram + 1e-300 * np.eye(12), miss[..., None])[..., 0]
+        a = a0 - np.einsum("kij,ki->kj", cq, lagr)
+        full = np.concatenate([np.zeros((grid.size, 1, 3)), a.reshape(-1, n - 1, 3),
+                               np.zeros((grid.size, 1, 3))], axis=1)
+        jerk = np.abs(np.diff(full, axis=1)) / (grid / n)[:, None, None] / self.kappa
+        acc = np.abs(full) / (self.request.limits.acceleration * self.a_scale)
+        worst = np.maximum(jerk.max(axis=(1, 2)), acc.max(axis=(1, 2)))
+        ok = np.flatnonzero(worst <= START_SLACK)
+        if ok.size:
+            k = int(ok[0])
+            t_scaled, a_start = float(grid[k]), a[k].reshape(n - 1, 3)
+        else:
+            t_scaled = float(grid[0])
+            a_start = base / t_scaled**2
+        return self.assemble(lay, t_scaled, a_start), t_scaled
+
+    def assemble(self, lay: ocp_model.OcpLayout, t_scaled: float, a: np.ndarray,
+                 ) -> np.ndarray:
+        """w for T~ and a~ (N - 1, 3): the arrival modal state and, if lifted, the knot
+        states follow."""
+        z = self._arrival_z(t_scaled, a) / self.z_ref
+        amp = np.abs(z * self.z_ref) / (self.tm.omega * math.sqrt(1 - self.request.options.zeta**2))
+        over = float(self.tm.mode_tip @ amp) / self.request.options.settle_tolerance_m
+        frac = self.request.options.residual_fraction
+        slack = max(0.0, over - frac) if math.isfinite(frac) else 0.0
+        parts = [[t_scaled], a.ravel(), np.stack([z.real, z.imag], -1).ravel(), [slack]]
+        if lay.lifted:
+            h = t_scaled / self.n
+            full = np.vstack([np.zeros(3), a])
+            vel = np.cumsum(h * (full[:-1] + full[1:]) / 2, axis=0)
+            prev_v = np.vstack([np.zeros(3), vel[:-1]])
+            pos = np.cumsum(h * prev_v + h**2 * (full[:-1] / 3 + full[1:] / 6), axis=0)
+            parts.append(np.hstack([pos, vel]).ravel())
+        return np.concatenate(parts)
+
+    def _arrival_z(self, t_scaled: float, a: np.ndarray) -> np.ndarray:
+        c = ocp_model.arrival_coefficients(self.tm.omega, self.request.options.zeta,
+                                           t_scaled / self.n * self.t_ref, self.n)
+        f = -(a / self.a_scale) @ self.tm.participation.T  # (n-1, modes)
+        return (c * f).sum(axis=0)
+
+    # -- solving ------------------------------------------------------------------------------
+    def solve(self, torque: str, w0: np.ndarray | None = None, t_min: float = 1.0,
+              lin: np.ndarray | None = None):
+        """One IPOPT solve -> (profile, info, w); raises InfeasibleMotionError on failure.
+        Without w0 the warm start is `initial_guess(t_min)`; `lin` are the linearised torque
+        rows' parameters (torque "linear")."""
+        model = get_model(self.request.robot, self.n, self.velocity, torque, self.backend.ipopt)
+        params = self.params if lin is None else np.concatenate([self.params, lin])
+        lay = model.lay
+        lbx, ubx, lbg, ubg = self.bounds(lay)
+        start_t = None
+        if w0 is None:
+            w0, start_t = self.initial_guess(lay, t_min)
+        retried = False
+        for opts in (self.backend.ipopt, self.backend.ipopt + self.backend.retry_ipopt):
+            solver = get_model(self.request.robot, self.n, self.velocity, torque, opts).solver
+            sol = solver(x0=w0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+            stats = solver.stats()
+            status = stats.get("return_status", "unknown")
+            if status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+                break
+            logger.info("ocp: IPOPT %s (torque %s); %s", status, torque,
+                        "falling back" if retried else "retrying with the retry options")
+            retried = True
+        else:
+            raise infeasible(self.request, self.backend.name, f"IPOPT: {status}",
+                             iterations=stats.get("iter_count"), torque=torque)
+        w = np.asarray(sol["x"]).ravel()
+        tip_nlp, energy_nlp = (float(v) for v in model.residual(w, params))
+        t_scaled = float(w[0])
+        h = t_scaled * self.t_ref / self.n
+        qdd = np.vstack([np.zeros(3), w[lay.a].reshape(self.n - 1, 3) / self.a_scale,
+                         np.zeros(3)])
+        jerk = project_terminal(np.diff(qdd, axis=0) / h, h, self.request.distance)
+        profile = integrate(self.q0, jerk, h)
+        info = {
+            "ipopt_status": status,
+            "ipopt_retried": retried,
+            "iterations": int(stats.get("iter_count", -1)),
+            "torque_constraints": torque != "none",
+            "torque_mode": torque,
+            "velocity_constraints": self.velocity,
+            "t_ruckig_s": self.t_ref,
+            "time_ratio": t_scaled,
+            "start_time_ratio": start_t,
+            "objective": float(sol["f"]),
+            "residual_tip_nlp_m": tip_nlp,
+            "residual_energy_nlp_j": energy_nlp,
+            "residual_slack": float(w[lay.slack][0]),
+        }
+        return profile, info, w
+
+    def solve_lazy_torque(self, started: float) -> Move:
+        """Torque and joint range, lazily (each stage only when the validator asks for it):
+
+        1. the small NLP without torque rows, unless ruckig's move (nearly) breaks a torque
+           limit;
+        2. the torque rows linearised (M(q) qdd + b(q, qd), CasADi dynamics) about the last
+           iterate -- the small NLP's move, or ruckig slowed down to hold the torque --
+           re-linearised about each answer, the margin widened by any excess, LINEAR_ROUNDS
+           times at most;
+        3. the exact NLP (CasADi dynamics at the knots and midpoints, lifted knot states,
+           joint range), warm-started from the last answer, its margin widened after a torque
+           violation (MARGIN_RETRIES times).
+        """
+        name, req = self.backend.name, self.request
+        lifted_kinds = {"torque", "position"}
+        k = self.torque_scale()
+        info0: dict = {}
+        if not math.isfinite(k):  # gravity alone is near a limit on ruckig's path
+            k = 1.0 + 1e-9  # torque rows from the start, no slowing down of the warm start
+        w0, iterate = None, self.warm.time_scaled(max(k, 1.0))
+        need_exact = False
+        if k <= 1.0:
+            profile, info, w0 = self.solve("none")
+            try:
+                return finish(req, profile, name, "optimal", started, info, self.tm)
+            except LimitViolation as exc:
+                kinds = {v.kind for v in exc.report.violations}
+                if not kinds <= lifted_kinds:
+                    raise
+                need_exact = "position" in kinds
+                iterate, info0 = profile, {"iterations_without_torque": info["iterations"]}
+        else:
+            info0 = {"predicted_torque": True}
+        margin = self.backend.torque_margin
+        rounds = 0
+        while not need_exact and rounds < LINEAR_ROUNDS:
+            rounds += 1
+            self.set_torque_margin(margin)
+            try:
+                profile, info, w0 = self.solve("linear", w0, max(k, 1.0),
+                                               self.linearization(iterate))
+            except InfeasibleMotionError:
+                break
+            info.update(info0, torque_margin=margin, linear_rounds=rounds)
+            try:
+                return finish(req, profile, name, "optimal", started, info, self.tm)
+            except LimitViolation as exc:
+                found = exc.report.violations
+                if not {v.kind for v in found} <= lifted_kinds:
+                    raise
+                need_exact = any(v.kind == "position" for v in found)
+                torque = [v.excess for v in found if v.kind == "torque"]
+                if torque:
+                    margin = min(0.5, margin + max(torque) + 0.005)
+                iterate = profile
+        info0["linear_rounds"] = rounds
+        if w0 is not None:
+            a = w0[1 : 1 + 3 * (self.n - 1)].reshape(self.n - 1, 3)
+            lay = get_model(req.robot, self.n, self.velocity, "exact", self.backend.ipopt).lay
+            w0 = self.assemble(lay, float(w0[0]), a)
+        for attempt in range(MARGIN_RETRIES + 1):
+            self.set_torque_margin(margin)
+            try:
+                profile, info, w = self.solve("exact", w0=w0, t_min=max(k, 1.0))
+            except InfeasibleMotionError:
+                if w0 is None:
+                    raise
+                # IPOPT failed from the last answer: start again from ruckig
+                profile, info, w = self.solve("exact", w0=None, t_min=max(k, 1.0))
+                info["restarted_from_ruckig"] = True
+            info.update(info0, torque_margin=margin, position_margin=self.position_margin)
+            try:
+                return finish(req, profile, name, "optimal", started, info, self.tm)
+            except LimitViolation as exc:
+                found = exc.report.violations
+                if not {v.kind for v in found} <= lifted_kinds or attempt == MARGIN_RETRIES:
+                    raise
+                torque = [v.excess for v in found if v.kind == "torque"]
+                if torque:
+                    margin = min(0.5, margin + max(torque) + 0.01)
+                over = [abs(v.value - v.limit) for v in found if v.kind == "position"]
+                if over:
+                    self.position_margin += max(over) + 1e-3
+                w0 = w
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    def linearization(self, profile: Profile) -> np.ndarray:
+        """Parameters of the linearised torque rows about `profile`: at each of
+        `ocp_model.torque_points` (as fractions of its duration) M(q) row-major and
+        b = H(q, qd) + G(q), from the CasADi dynamics; shape (12 (2N - 1),)."""
+        frac = ocp_model.torque_points(self.n)
+        q, qd, _, _ = profile.evaluate(frac * profile.duration)
+        dyn = casadi_dynamics(self.request.robot)
+        m = len(frac)
+        mass = dyn.mass_matrix.map(m)(q.T).full()  # (3, 3 m): blocks side by side
+        mass = mass.reshape(3, m, 3).transpose(1, 0, 2)  # (m, 3, 3)
+        zero = np.zeros_like(q)
+        b = _mapped_dynamics(self.request.robot, m)(q.T, qd.T, zero.T).full().T  # H + G
+        return np.concatenate([mass.reshape(m, 9), b], axis=1).T.ravel(order="F")
+
+    def set_torque_margin(self, margin: float) -> None:
+        """Enforce the torque limits this far (relative) below the limits at the NLP's nodes."""
+        sl = ocp_model.param_slices()["tau_max"]
+        self.params[sl] = self.request.limits.torque * (1.0 - margin)
+
+
+def _unit_responses(n: int, h: float) -> np.ndarray:
+    """Final (q, qd, qdd) of one joint from rest after unit jerk in interval k: (3, n)."""
+    steps = (n - 1 - np.arange(n)) * h  # time left after interval k
+    q = h**3 / 6 + h**2 / 2 * steps + h * steps**2 / 2
+    qd = h**2 / 2 + h * steps
+    qdd = np.full(n, h)
+    return np.stack([q, qd, qdd])
+
+
+def project_terminal(jerk: np.ndarray, h: float, distance: np.ndarray) -> np.ndarray:
+    """The least change of jerk (n, 3) [rad/s^3] that makes the move from rest arrive exactly at
+    rest after `distance` (3,) [rad] with intervals of h [s]."""
+    n = jerk.shape[0]
+    c = _unit_responses(n, h)  # (3, n)
+    target = np.stack([distance, np.zeros(3), np.zeros(3)])  # (3 quantities, 3 joints)
+    miss = target - c @ jerk
+    # minimum-norm correction, row-scaled so the three equations are comparable
+    scale = np.array([1.0, h, h * h])[:, None]
+    cs = c / scale
+    corr = cs.T @ np.linalg.solve(cs @ cs.T, miss / scale)
+    return jerk + corr
+
+
+def integrate(q0: np.ndarray, jerk: np.ndarray, h: float) -> Profile:
+    """Profile from rest at q0 (3,) [rad] with jerk (n, 3) [rad/s^3] on intervals of h [s]."""
+    n = jerk.shape[0]
+    q, qd, qdd = np.zeros((n + 1, 3)), np.zeros((n + 1, 3)), np.zeros((n + 1, 3))
+    q[0] = q0
+    for k in range(n):
+        j = jerk[k]
+        q[k + 1] = q[k] + h * (qd[k] + h * (qdd[k] / 2 + h * j / 6))
+        qd[k + 1] = qd[k] + h * (qdd[k] + h * j / 2)
+        qdd[k + 1] = qdd[k] + h * j
+    return Profile(np.arange(n + 1) * h, q, qd, qdd, jerk.copy())

@@ -1,0 +1,152 @@
+"""The peers a user would pick instead of the OCP (for the benchmark, and as baselines).
+
+- `ZvdBackend`: ruckig's time-optimal move convolved with a ZVD input shaper tuned to the first
+  mode at the target pose (what Klipper-style input shaping does). Three impulses, amplitudes
+  (1, 2K, K^2) / (1 + K)^2 at (0, T_d / 2, T_d), K = exp(-zeta pi / sqrt(1 - zeta^2)),
+  T_d = 2 pi / w_d1. The amplitudes are positive and sum to 1, so the shaped move keeps every
+  velocity, acceleration and jerk limit of the unshaped one; it lasts T_d longer.
+- `JerkTunedRuckigBackend`: ruckig with its jerk limit lowered, per move, just far enough that
+  the residual tip amplitude at arrival is within the tolerance (what an integrator would tune
+  by hand): the jerk scale steps down by `step` from 1 until the residual passes, then a
+  bisection between the last failing and the first passing scale finds the highest passing one
+  on that bracket.
+
+Both hold the torque limits as the ruckig backend does (time scaling of the unshaped move) and
+return only validated moves.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dynamics.response import motion_response, target_modes
+from planner.motion.base import check_static, finish, infeasible
+from planner.motion.move import Move, Profile, merge_knots, profile_from_function
+from planner.motion.request import MoveRequest
+from planner.motion.ruckig_backend import RuckigBackend, ruckig_profile, torque_time_scale
+from planner.validate import validate_trajectory
+
+
+def zvd_impulses(omega: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+    """ZVD shaper for one mode: (times [s] (3,), amplitudes (3,), summing to 1)."""
+    k = math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta**2))
+    td = 2.0 * math.pi / (omega * math.sqrt(1.0 - zeta**2))
+    amp = np.array([1.0, 2.0 * k, k * k]) / (1.0 + k) ** 2
+    return np.array([0.0, td / 2.0, td]), amp
+
+
+def shaped(profile: Profile, times: np.ndarray, amplitudes: np.ndarray) -> Profile:
+    """The convolution of a rest-to-rest profile with impulses: sum_i A_i q(t - t_i)."""
+
+    def evaluate(t):
+        t = np.asarray(t, dtype=float)
+        out = [np.zeros((t.size, 3)) for _ in range(4)]
+        for ti, ai in zip(times, amplitudes, strict=True):
+            for acc, part in zip(out, profile.evaluate(t - ti), strict=True):
+                acc += ai * part
+        # a copy not yet started rests at the start (evaluate clamps t: q(0), zero rates)
+        return tuple(out)
+
+    knots = merge_knots(*(profile.knots + ti for ti in times))
+    return profile_from_function(evaluate, knots)
+
+
+@dataclass(frozen=True)
+class ZvdBackend:
+    """ruckig + ZVD input shaping on the first mode at the target pose (peer (b))."""
+
+    name: str = "zvd"
+    max_tries: int = 40
+
+    def plan(self, request: MoveRequest) -> Move:
+        started = time.perf_counter()
+        check_static(request, self.name)
+        lim = request.limits
+        base = ruckig_profile(request.current_q, request.target_q, lim.velocity,
+                              lim.acceleration, lim.jerk)
+        tm = target_modes(request.robot, request.target_q)
+        times, amp = zvd_impulses(float(tm.omega[0]), request.options.zeta)
+        if base.duration == 0:
+            return finish(request, base, self.name, "shaped", started)
+        k = 1.0
+        for _ in range(self.max_tries):
+            move = shaped(base.time_scaled(k), times, amp)
+            report = validate_trajectory(move, request.robot, lim, request.current_q,
+                                         request.target_q)
+            if report.ok:
+                status = "shaped" if k == 1.0 else f"shaped (base time-scaled k = {k:.6g})"
+                return finish(request, move, self.name, status, started,
+                              {"shaper_s": float(times[-1]), "time_scale": k}, tm, report)
+            if not all(v.kind == "torque" for v in report.violations):
+                break
+            k_need = torque_time_scale(request.robot, lim, move)
+            if not math.isfinite(k_need):
+                break
+            k *= max(k_need, 1.01)
+        raise infeasible(request, self.name, "no shaped move holds the limits")
+
+
+@dataclass(frozen=True)
+class JerkTunedRuckigBackend:
+    """ruckig with the jerk limit lowered per move until the arrival residual is within the
+    tolerance (peer (c))."""
+
+    name: str = "ruckig_jerk"
+    step: float = 0.9
+    min_scale: float = 1e-3
+    bisections: int = 12
+    ruckig: RuckigBackend = field(default_factory=RuckigBackend)
+
+    def plan(self, request: MoveRequest) -> Move:
+        started = time.perf_counter()
+        check_static(request, self.name)
+        tm = target_modes(request.robot, request.target_q)
+        tol = request.options.settle_tolerance_m
+
+        lim = request.limits
+        torque_scaled = [False]
+
+        def candidate(scale: float) -> tuple[Profile, float]:
+            prof = ruckig_profile(request.current_q, request.target_q, lim.velocity,
+                                  lim.acceleration, lim.jerk * scale)
+            if torque_scaled[0] and prof.duration > 0:
+                k = torque_time_scale(request.robot, lim, prof)
+                if not math.isfinite(k):
+                    raise infeasible(request, self.name, "gravity alone breaks a torque limit")
+                prof = prof.time_scaled(k) if k > 1.0 else prof
+            res = motion_response(tm, request.options.zeta, prof.knots, prof.qdd)
+            return prof, res.tip_amplitude
+
+        for _ in range(2):  # first without torque scaling (cheap); again with it if needed
+            scale, prof = self._search(candidate, tol, request)
+            if prof.duration == 0 or torque_time_scale(request.robot, lim, prof) <= 1.0:
+                break
+            torque_scaled[0] = True
+        status = f"jerk scale {scale:.4g}" + (" (time-scaled for torque)" * torque_scaled[0])
+        return finish(request, prof, self.name, status, started, {"jerk_scale": scale})
+
+    def _search(self, candidate, tol: float, request: MoveRequest) -> tuple[float, Profile]:
+        """Step the jerk scale down until the residual passes, then bisect the bracket."""
+        scale, failing = 1.0, None
+        prof, tip = candidate(scale)
+        while tip > tol and scale > self.min_scale:
+            failing = scale
+            scale *= self.step
+            prof, tip = candidate(scale)
+        if tip > tol:
+            raise infeasible(request, self.name, f"no jerk scale above {self.min_scale} settles")
+        if failing is not None:
+            lo, hi = scale, failing  # lo passes, hi fails
+            for _ in range(self.bisections):
+                mid = 0.5 * (lo + hi)
+                p_mid, t_mid = candidate(mid)
+                if t_mid <= tol:
+                    lo, prof = mid, p_mid
+                else:
+                    hi = mid
+            scale = lo
+        return scale, prof

@@ -1,0 +1,310 @@
+"""The whole plan: a hole pattern in, one validated trajectory with torques and responses out.
+
+verdicts (planner.suitability) -> order and branches (planner.ordering, fast-tsp over move
+times) -> one move per leg (planner.motion, the requested backend; the legs of a large plan in
+a process pool) -> at each hole the dwell: wait until the arriving arm's vibration envelope is
+below the firing tolerance, then the gun's blow train -> the trajectory (planner.trajectory),
+checked by planner.validate before the plan is returned.
+
+The vibration the arm carries from one segment to the next is kept: the ringing a rivet leaves
+when its last blow ends is still there when the arm arrives at the next hole, so the firing
+wait is computed from the arrival state of the whole history (the move's own residual plus the
+carried ringing), not from the move alone.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+import numpy as np
+
+from dynamics.kinematics import jacobian
+from dynamics.response import (
+    free_vibration,
+    impact_end_state,
+    residual_from_state,
+    target_modes_batch,
+)
+from dynamics.rigid_body import gravity, inverse_dynamics
+from dynamics.robot import RobotModel
+from planner.errors import InfeasibleMotionError, PlanTimeoutError, UnreachableError
+from planner.motion import plan_move
+from planner.motion.request import MoveOptions, MoveRequest
+from planner.ordering import order_holes
+from planner.request import PlanRequest
+from planner.result import PlannedHole, PlanResult, PlanSummary, Rejection
+from planner.suitability import SUITABLE_MAX_M, Thresholds, assess_holes
+from planner.trajectory import DwellSegment, MoveSegment, PlanTrajectory
+from planner.validate import validate_trajectory
+
+logger = logging.getLogger(__name__)
+
+PARALLEL_MIN_LEGS = 48  # below this the pool's start-up costs more than it saves
+VALIDATION_STEP_S = 1e-2  # plus every breakpoint; each move passed it at 0.5 ms already
+
+Progress = Callable[[float], None]
+_POOL: ProcessPoolExecutor | None = None
+
+
+def _pool() -> ProcessPoolExecutor:
+    """One pool per process, kept warm between plans (its workers cache their solvers)."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ProcessPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 8)))
+    return _POOL
+
+
+def _plan_legs(requests: list[MoveRequest], backend: str) -> list:
+    return [plan_move(r, backend=backend) for r in requests]
+
+
+def _moves(requests, backend, deadline, progress) -> list:
+    """Every leg's Move, in order; in parallel over the cores for a large plan."""
+    moves = []
+    if len(requests) < PARALLEL_MIN_LEGS:
+        for i, req in enumerate(requests):
+            if time.monotonic() > deadline:
+                raise PlanTimeoutError(
+                    "the plan ran past its time limit while timing moves",
+                    [{"stage": "moves", "legs_done": i}],
+                )
+            moves.append(plan_move(req, backend=backend))
+            progress(0.2 + 0.7 * (i + 1) / len(requests))
+        return moves
+    pool = _pool()
+    size = max(4, len(requests) // (4 * (pool._max_workers or 1)))
+    chunks = [requests[i : i + size] for i in range(0, len(requests), size)]
+    futures = [pool.submit(_plan_legs, c, backend) for c in chunks]
+    for k, fut in enumerate(futures):
+        left = deadline - time.monotonic()
+        try:
+            moves.extend(fut.result(timeout=max(left, 0.0)))
+        except TimeoutError as exc:
+            for f in futures:
+                f.cancel()
+            raise PlanTimeoutError(
+                "the plan ran past its time limit while timing moves",
+                [{"stage": "moves", "legs_done": len(moves)}],
+            ) from exc
+        progress(0.2 + 0.7 * (k + 1) / len(futures))
+    return moves
+
+
+def _thresholds(request: PlanRequest) -> Thresholds:
+    limit = request.options.max_tip_deflection_m
+    return Thresholds(suitable_max_m=min(SUITABLE_MAX_M, limit), unsuitable_above_m=limit)
+
+
+def _check_start(robot: RobotModel, q) -> None:
+    bad = np.flatnonzero((q < robot.joint_min) | (q > robot.joint_max))
+    if bad.size:
+        j = int(bad[0])
+        raise InfeasibleMotionError(
+            f"start_q[{j}] = {q[j]:.6g} rad is outside the joint range "
+            f"[{robot.joint_min[j]:.6g}, {robot.joint_max[j]:.6g}]",
+            [{"field": "start_q", "index": j, "value": float(q[j])}],
+        )
+
+
+def plan(
+    request: PlanRequest, robot: RobotModel, vmap=None, progress: Progress | None = None
+) -> PlanResult:
+    """Plan `request` for `robot`; raise a typed error when nothing can be planned.
+
+    vmap : VibrationMap or None -- screens IK branches (planner.suitability)
+    progress : callable(float in [0, 1]) or None
+    """
+    t_start = time.perf_counter()
+    deadline = time.monotonic() + request.options.time_limit_s
+    progress = progress or (lambda _f: None)
+    opts = request.options
+    pattern = request.pattern
+    start_q = np.asarray(request.start_q, dtype=float)
+    _check_start(robot, start_q)
+    stages: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    verdicts = assess_holes(robot, pattern, _thresholds(request), vmap)
+    stages["verdicts"] = time.perf_counter() - t0
+    usable = [
+        v
+        for v in verdicts
+        if v.reachable and not (opts.reject_unsuitable and v.cls == "unsuitable")
+    ]
+    rejected = tuple(Rejection(v.id, v.cls, v.reason or v.cls) for v in verdicts if v not in usable)
+    if not usable:
+        raise UnreachableError(
+            f"none of the {len(verdicts)} holes can be riveted: "
+            + "; ".join(f"{r.id}: {r.reason}" for r in rejected[:5])
+            + (" ..." if len(rejected) > 5 else ""),
+            [{"id": r.id, "class": r.cls, "reason": r.reason} for r in rejected],
+        )
+    progress(0.1)
+
+    t0 = time.perf_counter()
+    budget = min(float(np.clip(len(usable) / 1000, 0.05, 2.0)),
+                 max(deadline - time.monotonic(), 0.05) / 4)
+    order = order_holes(
+        [np.array([q for _, q in v.alternatives]) for v in usable],
+        start_q,
+        request.limits,
+        closed=opts.return_to_start,
+        as_given=opts.ordering == "as_given",
+        time_limit_s=budget,
+    )
+    seq = [usable[h] for h in order.order]
+    configs = [order.q[h] for h in order.order]
+    stages["ordering"] = time.perf_counter() - t0
+    progress(0.2)
+
+    t0 = time.perf_counter()
+    gun = pattern.gun
+    move_opts = MoveOptions(
+        zeta=gun.damping_ratio,
+        settle_tolerance_m=opts.settle_tolerance_m,
+        vibration_weight_s=opts.vibration_weight,
+    )
+    path = [start_q] + configs + ([start_q] if opts.return_to_start else [])
+    requests = [
+        MoveRequest(robot, a, b, request.limits, move_opts)
+        for a, b in zip(path[:-1], path[1:], strict=True)
+    ]
+    try:
+        moves = _moves(requests, opts.timing, deadline, progress)
+    except InfeasibleMotionError as exc:
+        raise InfeasibleMotionError(
+            f"a move cannot hold the limits: {exc.message}",
+            exc.details + [{"legs": len(requests), "holes": [v.id for v in seq]}],
+        ) from exc
+    stages["moves"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    segments, holes = _timeline(robot, seq, configs, moves, gun, opts.settle_tolerance_m)
+    traj = PlanTrajectory(robot=robot, segments=tuple(segments), zeta=gun.damping_ratio)
+    stages["dwell"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    end_q = path[-1]
+    report = validate_trajectory(
+        traj, robot, request.limits, current_q=start_q, target_q=end_q, max_step_s=VALIDATION_STEP_S
+    )
+    if not report.ok:
+        raise InfeasibleMotionError(
+            f"the plan's trajectory breaks a limit: {report.message()}",
+            [v.to_dict() for v in report.violations],
+        )
+    stages["validation"] = time.perf_counter() - t0
+    if time.monotonic() > deadline:
+        raise PlanTimeoutError("the plan ran past its time limit", [{"stage": "validation"}])
+
+    summary = _summary(
+        len(verdicts), holes, rejected, traj, moves, robot, time.perf_counter() - t_start, gun
+    )
+    progress(1.0)
+    logger.info(
+        "planned %d of %d holes in %.3f s (%s)",
+        len(holes),
+        len(verdicts),
+        summary.solve_time_s,
+        {k: round(v, 4) for k, v in stages.items()},
+    )
+    return PlanResult(
+        request=request,
+        order=tuple(v.id for v in seq),
+        holes=tuple(holes),
+        rejected=rejected,
+        summary=summary,
+        trajectory=traj,
+        stage_times_s=stages,
+    )
+
+
+def _timeline(robot, seq, configs, moves, gun, tolerance):
+    """Segments on one clock, carrying the joints' deflection state from segment to segment."""
+    zeta = gun.damping_ratio
+    segments, holes = [], []
+    clock = 0.0
+    delta, delta_dot = np.zeros(3), np.zeros(3)
+    targets = target_modes_batch(robot, np.array([m.request.target_q for m in moves]))
+    ends = impact_end_state(robot, np.array(configs), gun,
+                            np.array([v.push_direction for v in seq]))
+    for k, move in enumerate(moves):
+        tm = targets[k]
+        segments.append(MoveSegment(t0=clock, move=move, target=tm))
+        # arrival state: the move's own response plus the carried state ringing freely
+        sigma, wd = zeta * tm.omega, tm.omega * math.sqrt(1 - zeta**2)
+        eta0, etad0 = tm.participation @ delta, tm.participation @ delta_dot
+        fx, fv = free_vibration(eta0, etad0, tm.omega, sigma, wd, move.duration)
+        arrival = residual_from_state(tm, zeta, move.residual.eta + fx, move.residual.eta_dot + fv)
+        clock += move.duration
+        if k >= len(seq):  # the way back to the start
+            break
+        settle = arrival.settle_time(tolerance)
+        if not math.isfinite(settle):
+            raise InfeasibleMotionError(
+                f"the arm never settles at hole {seq[k].id!r} with zero damping",
+                [{"id": seq[k].id, "residual_tip_m": arrival.tip_amplitude}],
+            )
+        e = seq[k].push_direction
+        dwell = DwellSegment(
+            t0=clock, hole=k, q=np.asarray(configs[k]), e=e, gun=gun, settle_s=settle, target=tm
+        )
+        segments.append(dwell)
+        # the state when the dwell ends: the arrival state decayed, plus the rivet's ringing
+        ex, ev = free_vibration(arrival.eta, arrival.eta_dot, tm.omega, sigma, wd, dwell.duration)
+        delta, delta_dot = ex @ tm.shapes.T + ends[0][k], ev @ tm.shapes.T + ends[1][k]
+        holes.append(
+            PlannedHole(
+                verdict=replace(seq[k]),
+                arrival_s=clock,
+                fire_s=dwell.fire_s,
+                departure_s=clock + dwell.duration,
+                residual_tip_m=arrival.tip_amplitude,
+                move_backend=move.backend,
+                move_status=move.status,
+            )
+        )
+        clock += dwell.duration
+    return segments, holes
+
+
+def _max_torques(robot, moves, holes, gun):
+    """max |tau_rigid| over the moves (2 ms and every breakpoint) and the dwells, and
+    max |tau_total| including the impact torque at the blows' peak force, each (3,), [N m]."""
+    rigid = np.zeros(3)
+    for m in moves:
+        t = np.unique(np.r_[np.arange(0.0, m.duration, 2e-3), m.knots, m.duration])
+        q, qd, qdd, _ = m.evaluate(t)
+        rigid = np.maximum(rigid, np.abs(inverse_dynamics(robot, q, qd, qdd)).max(axis=0))
+    q_h = np.array([h.verdict.q for h in holes])
+    e_h = np.array([h.verdict.push_direction for h in holes])
+    g_h = gravity(robot, q_h)
+    imp = np.einsum("nji,nj->ni", jacobian(robot, q_h), e_h) * gun.force_n
+    total = np.maximum(rigid, np.abs(g_h + imp).max(axis=0))
+    return np.maximum(rigid, np.abs(g_h).max(axis=0)), total
+
+
+def _summary(n_holes, holes, rejected, traj, moves, robot, solve_s, gun) -> PlanSummary:
+    rigid, total = _max_torques(robot, moves, holes, gun)
+    motion = float(sum(m.duration for m in moves))
+    riveting = float(sum(h.departure_s - h.fire_s for h in holes))
+    tips = [h.verdict.peak_tip_deflection_m for h in holes]
+    return PlanSummary(
+        n_holes=n_holes,
+        n_planned=len(holes),
+        n_rejected=len(rejected),
+        cycle_time_s=traj.duration,
+        motion_time_s=motion,
+        riveting_time_s=riveting,
+        max_abs_torque_nm=total,
+        max_abs_rigid_torque_nm=rigid,
+        max_tip_deflection_m=float(max(tips)),
+        max_residual_vibration_m=float(max(h.residual_tip_m for h in holes)),
+        solve_time_s=solve_s,
+    )

@@ -1,0 +1,114 @@
+"""app.store: plans survive a new Store on the same file, writes are whole, the trajectory
+comes back as the very same PlanTrajectory (bit-identical samples at any rate)."""
+
+from __future__ import annotations
+
+import sqlite3
+from datetime import UTC, datetime, timedelta
+
+import numpy as np
+import pytest
+
+from app.store import Store, decode_trajectory, encode_trajectory
+from dynamics.impact import Gun
+from dynamics.robot import paper_robot
+from planner.motion.request import MoveRequest
+from planner.motion.toppra_backend import ToppraBackend
+from planner.trajectory import DwellSegment, MoveSegment, PlanTrajectory, dwell_target
+
+ROBOT = paper_robot()
+REQUEST = {"holes": [{"id": "a", "position": [0.8, 0.0, 0.0], "normal": None}],
+           "options": {"time_limit_s": 60.0}}
+RESULT = {"order": ["a"], "holes": [], "rejected": [], "summary": {"n_holes": 1}}
+
+
+@pytest.fixture(scope="module")
+def plan_trajectory() -> PlanTrajectory:
+    """home -> q1, rivet at q1, q1 -> home: two toppra moves and one dwell."""
+    q0 = ROBOT.home
+    q1 = np.array([0.3, -0.2, 1.1])
+    gun = Gun(direction=[1.0, 0.0, 0.0])
+    backend = ToppraBackend()
+    m1 = backend.plan(MoveRequest(ROBOT, q0, q1))
+    m2 = backend.plan(MoveRequest(ROBOT, q1, q0))
+    tm1 = dwell_target(ROBOT, q1)
+    d = DwellSegment(t0=m1.duration, hole=0, q=q1, e=np.array([1.0, 0.0, 0.0]), gun=gun,
+                     settle_s=0.05, target=tm1)
+    segs = (MoveSegment(0.0, m1, tm1), d,
+            MoveSegment(d.t0 + d.duration, m2, dwell_target(ROBOT, q0)))
+    return PlanTrajectory(robot=ROBOT, segments=segs, zeta=gun.damping_ratio)
+
+
+@pytest.mark.parametrize("rate_hz", [10.0, 250.0, 333.0, 1000.0])
+def test_stored_trajectory_samples_exactly_like_the_planned_one(plan_trajectory, rate_hz):
+    back = decode_trajectory(encode_trajectory(plan_trajectory, ROBOT.limits))
+    assert back.duration == plan_trajectory.duration
+    a, b = plan_trajectory.sample(rate_hz), back.sample(rate_hz)
+    np.testing.assert_array_equal(a.t, b.t)
+    for name in a.CHANNELS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert list(a.phase) == list(b.phase) and list(a.hole) == list(b.hole)
+    np.testing.assert_array_equal(back.breakpoints, plan_trajectory.breakpoints)
+
+
+def test_stored_trajectory_is_smaller_than_its_samples(plan_trajectory):
+    data = encode_trajectory(plan_trajectory, ROBOT.limits)
+    samples = plan_trajectory.sample(1000.0)
+    sampled = sum(getattr(samples, c).nbytes for c in ("t", *samples.CHANNELS))
+    assert len(data) < sampled / 4  # the segments, not every 1 kHz sample
+
+
+def test_a_plan_survives_a_new_store_on_the_same_file(tmp_path, plan_trajectory):
+    url = f"sqlite:///{tmp_path / 'sub' / 'plans.sqlite3'}"
+    created = datetime.now(UTC)
+    blob = encode_trajectory(plan_trajectory, ROBOT.limits)
+    store = Store(url)
+    store.add_done("p1", created, REQUEST, 1, 60.0, RESULT, blob)
+    store.close()
+    again = Store(url)
+    rec = again.get("p1")
+    assert rec is not None and rec.status == "done" and rec.progress == 1.0
+    assert rec.request == REQUEST and rec.result == RESULT and rec.summary == RESULT["summary"]
+    assert abs((rec.created - created).total_seconds()) < 1e-3
+    assert again.trajectory("p1") == blob
+    assert again.get("nope") is None
+
+
+def test_sqlite_runs_in_wal_mode(tmp_path):
+    path = tmp_path / "plans.sqlite3"
+    store = Store(f"sqlite:///{path}")
+    with store.engine.connect() as conn:
+        assert conn.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+        assert conn.exec_driver_sql("PRAGMA synchronous").scalar() == 2  # FULL
+    store.close()
+    assert sqlite3.connect(path).execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+
+
+def test_background_lifecycle_and_listing_newest_first(tmp_path):
+    store = Store(f"sqlite:///{tmp_path / 'p.sqlite3'}")
+    t0 = datetime.now(UTC)
+    store.add_running("old", t0, REQUEST, 1, 60.0)
+    store.add_running("new", t0 + timedelta(seconds=1), REQUEST, 1, 60.0)
+    store.set_progress("old", 0.4)
+    assert store.get("old").progress == 0.4 and store.get("old").result is None
+    assert store.trajectory("old") is None
+    store.finish("old", RESULT, b"x")
+    store.fail("new", {"code": "timeout", "message": "late", "details": []})
+    store.set_progress("new", 0.9)  # a failed plan's progress no longer moves
+    assert store.get("old").status == "done" and store.trajectory("old") == b"x"
+    assert store.get("new").status == "failed" and store.get("new").error["code"] == "timeout"
+    assert store.get("new").progress == 0.0
+    assert [p["id"] for p in store.list()] == ["new", "old"]
+    assert [p["id"] for p in store.list(limit=1, offset=1)] == ["old"]
+    assert store.list()[1]["summary"] == RESULT["summary"]
+
+
+def test_running_plans_past_their_limit_are_failed_as_stale(tmp_path):
+    store = Store(f"sqlite:///{tmp_path / 'p.sqlite3'}")
+    now = datetime.now(UTC)
+    store.add_running("dead", now - timedelta(seconds=200), REQUEST, 1, 60.0)
+    store.add_running("alive", now - timedelta(seconds=10), REQUEST, 1, 60.0)
+    err = {"code": "interrupted", "message": "gone", "details": []}
+    assert store.fail_stale(err, now) == 1
+    assert store.get("dead").status == "failed" and store.get("dead").error == err
+    assert store.get("alive").status == "running"

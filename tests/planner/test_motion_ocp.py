@@ -1,0 +1,120 @@
+"""The vibration-aware OCP: every move through the validator, less residual energy than
+ruckig on the same moves, the NLP's closed-form modal states and residual against
+motion_response, one solver per robot reused, the fallback to ruckig."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dynamics.kinematics import ik_all
+from dynamics.response import motion_response, target_modes
+from planner.motion import MoveRequest, OcpBackend, RuckigBackend, ToppraBackend, ocp_model
+from planner.motion import ocp as ocp_module
+from planner.motion.move import residual_of
+from planner.motion.ruckig_backend import ruckig_profile
+from tests.planner.test_motion_support import (
+    ROBOT,
+    assert_valid,
+    plan_all,
+    random_requests,
+    torque_heavy_request,
+)
+
+BACKEND = OcpBackend()
+
+
+@pytest.mark.parametrize("group", range(4))
+def test_1000_random_moves_valid_and_quieter_than_ruckig(group):
+    reqs = random_requests(1000, seed=13)[group * 250 : (group + 1) * 250]
+    moves = plan_all(BACKEND, reqs)
+    assert_valid(moves)
+    fallbacks = 0
+    for req, m in zip(reqs, moves, strict=True):
+        tol = req.options.settle_tolerance_m
+        lim = req.limits
+        raw = ruckig_profile(req.current_q, req.target_q, lim.velocity, lim.acceleration,
+                             lim.jerk)
+        ruckig_res = residual_of(req, raw)
+        if m.status.startswith("ocp_fallback"):
+            fallbacks += 1
+            assert m.backend == "ruckig"
+            continue
+        assert m.backend == "ocp"
+        assert m.status in ("optimal", "warm_start_optimal")
+        if m.status == "optimal" and m.info.get("residual_slack", 0.0) == 0.0:
+            assert m.residual.tip_amplitude <= req.options.residual_fraction * tol * (1 + 1e-6)
+        if ruckig_res.tip_amplitude > tol:  # ruckig rings: the OCP must be quieter
+            assert m.residual.energy < ruckig_res.energy
+            rk_ready = raw.duration + ruckig_res.settle_time(tol)
+            assert m.ready_time() < 1.05 * rk_ready  # never much later than ruckig
+            if ruckig_res.settle_time(tol) > 0.1:  # and sooner whenever ruckig rings
+                assert m.ready_time() < rk_ready
+        assert m.duration >= raw.duration * (1 - 1e-9)  # ruckig is time-optimal
+        if "residual_tip_nlp_m" in m.info:
+            # the NLP's closed-form residual (smoothed by eps_i, <= 2 % of the tolerance in
+            # all) against the exact motion_response of the emitted move
+            nlp, exact = m.info["residual_tip_nlp_m"], m.residual.tip_amplitude
+            assert exact <= nlp + 1e-9 * tol
+            assert nlp <= exact + ocp_module.SMOOTHING * tol * (1 + 1e-6) + 1e-9 * tol
+    assert fallbacks <= 2  # of 250
+
+
+def test_hole_step_of_25_mm_is_ready_long_before_ruckig():
+    q = ik_all(ROBOT, np.array([[0.75, 0.0, 0.0], [0.75, 0.025, 0.0]])).q[:, 0]
+    req = MoveRequest(ROBOT, q[0], q[1])
+    ocp, rk = BACKEND.plan(req), RuckigBackend().plan(req)
+    assert rk.residual.tip_amplitude > 0.5e-3 and rk.settle_time() > 1.0  # MODEL.md
+    assert ocp.residual.tip_amplitude < 0.1 * req.options.settle_tolerance_m
+    assert ocp.ready_time() < 0.3 * rk.ready_time()
+    assert ocp.duration < 1.2 * rk.duration
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.02, 0.3])
+def test_arrival_coefficients_equal_motion_response(zeta):
+    rng = np.random.default_rng(15)
+    tm = target_modes(ROBOT, np.array([0.3, -0.8, 1.5]))
+    for n, h in ((16, 0.01), (9, 2e-5), (30, 0.05)):
+        qdd = np.vstack([np.zeros(3), rng.normal(0, 5, (n - 1, 3)), np.zeros(3)])
+        c = ocp_model.arrival_coefficients(tm.omega, zeta, h, n)
+        z = (c * -(qdd[1:-1] @ tm.participation.T)).sum(axis=0)
+        wd = tm.omega * math.sqrt(1 - zeta**2)
+        res = motion_response(tm, zeta, np.arange(n + 1) * h, qdd)
+        scale = np.abs(z).max() / wd.min()
+        assert np.allclose(z.imag / wd, res.eta, rtol=1e-9, atol=1e-12 * scale)
+        eta_dot = (-zeta * tm.omega * z.imag + wd * z.real) / wd
+        assert np.allclose(eta_dot, res.eta_dot, rtol=1e-9, atol=1e-12 * scale * wd.max())
+
+
+def test_the_solver_is_built_once_and_reused():
+    reqs = random_requests(6, seed=16)
+    BACKEND.plan(reqs[0])
+    before = {k: id(v.solver) for k, v in ocp_module._MODELS.items()}
+    plan_all(BACKEND, reqs)
+    after = {k: id(v.solver) for k, v in ocp_module._MODELS.items() if k in before}
+    assert after == before
+    assert len(ocp_module._MODELS) <= len(before) + 4  # at most the other variants appear
+
+
+def test_failure_falls_back_to_ruckig_and_says_so():
+    never = (("ipopt.max_iter", 0),)
+    backend = OcpBackend(ipopt=never, retry_ipopt=never)
+    req = random_requests(1, seed=17)[0]
+    req = MoveRequest(ROBOT, req.current_q, req.current_q + 0.04)
+    move = backend.plan(req)
+    assert move.backend == "ruckig"
+    assert move.status.startswith("ocp_fallback (ocp: IPOPT: Maximum_Iterations_Exceeded)")
+    assert "ocp_failure" in move.info
+    assert_valid([move])
+
+
+def test_holds_the_torque_limit_that_ruckig_breaks_and_beats_both():
+    req = torque_heavy_request()
+    ocp = BACKEND.plan(req)
+    assert_valid([ocp])
+    assert ocp.backend == "ocp" and ocp.info["torque_constraints"]
+    rk, tp = RuckigBackend().plan(req), ToppraBackend().plan(req)
+    assert rk.status.startswith("time_scaled_for_torque")
+    assert ocp.ready_time() < min(rk.ready_time(), tp.ready_time())

@@ -1,0 +1,76 @@
+"""The peers: ZVD input shaping cancels the first mode at the target; the jerk-tuned ruckig
+arrives within the tolerance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dynamics.response import target_modes
+from planner.motion import JerkTunedRuckigBackend, MoveRequest, ZvdBackend
+from planner.motion.move import residual_of
+from planner.motion.ruckig_backend import ruckig_profile
+from planner.motion.shaping import shaped, zvd_impulses
+from planner.validate import validate_move
+from tests.planner.test_motion_support import ROBOT, assert_valid, random_requests
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.02, 0.1])
+def test_zvd_impulses(zeta):
+    times, amp = zvd_impulses(100.0, zeta)
+    assert amp.sum() == pytest.approx(1.0) and np.all(amp > 0)
+    td = 2 * math.pi / (100.0 * math.sqrt(1 - zeta**2))
+    assert times.tolist() == pytest.approx([0.0, td / 2, td])
+
+
+def test_shaped_profile_is_the_convolution():
+    lim = ROBOT.limits
+    a, b = np.array([0.1, -0.7, 1.4]), np.array([0.14, -0.66, 1.35])
+    base = ruckig_profile(a, b, lim.velocity, lim.acceleration, lim.jerk)
+    times, amp = np.array([0.0, 0.013, 0.05]), np.array([0.2, 0.5, 0.3])
+    out = shaped(base, times, amp)
+    t = np.linspace(-0.01, out.duration + 0.01, 333)
+    want = [sum(ai * base.evaluate(t - ti)[k] for ti, ai in zip(times, amp, strict=True))
+            for k in range(3)]
+    for k in range(3):
+        assert np.allclose(out.evaluate(t)[k], want[k], atol=1e-12)
+    assert out.duration == pytest.approx(base.duration + 0.05)
+
+
+def test_zvd_cancels_the_first_mode():
+    for req in random_requests(30, seed=21)[:13]:
+        if not np.any(req.distance):
+            continue
+        lim = req.limits
+        raw = ruckig_profile(req.current_q, req.target_q, lim.velocity, lim.acceleration,
+                             lim.jerk)
+        move = ZvdBackend().plan(req)
+        assert_valid([move])
+        tm = target_modes(ROBOT, req.target_q)
+        times, _ = zvd_impulses(float(tm.omega[0]), req.options.zeta)
+        k = move.info["time_scale"]
+        assert move.duration == pytest.approx(k * raw.duration + times[-1], rel=1e-12)
+        base = residual_of(req, raw.time_scaled(k))
+        assert move.residual.amplitudes[0] <= 1e-6 * base.amplitudes[0]
+        assert move.residual.amplitudes[0] < 1e-3 * move.residual.amplitudes[1:].max()
+
+
+def test_jerk_tuned_ruckig_arrives_settled():
+    tuned = JerkTunedRuckigBackend()
+    for req in random_requests(20, seed=22)[:13]:
+        move = tuned.plan(req)
+        assert_valid([move])
+        assert move.residual.tip_amplitude <= req.options.settle_tolerance_m
+        scale = move.info["jerk_scale"]
+        assert 0 < scale <= 1
+        peak = validate_move(move).peak_ratio["jerk"]
+        if move.duration > 0 and "torque" not in move.status:
+            assert peak == pytest.approx(scale, rel=1e-9)
+
+
+def test_peers_on_a_torque_heavy_move_hold_the_limits():
+    req = MoveRequest(ROBOT, np.array([0.0, 0.6, -0.2]), np.array([0.6, -0.9, 0.3]))
+    for backend in (ZvdBackend(), JerkTunedRuckigBackend()):
+        assert_valid([backend.plan(req)])
