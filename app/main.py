@@ -9,7 +9,6 @@ stored as failed) and closes the store.
 from __future__ import annotations
 
 import logging
-import multiprocessing
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -39,27 +38,6 @@ def _configure_logging(level: str) -> None:
         logging.getLogger(name).setLevel(level.upper())
 
 
-def _safe_process_start() -> None:
-    """The planner starts worker processes; forking a process that runs threads (this server
-    does) can copy a lock another thread holds and hang the child, so start them from a fork
-    server instead (Python 3.14's default on Linux)."""
-    if multiprocessing.get_start_method(allow_none=True) in (None, "fork") and \
-            "forkserver" in multiprocessing.get_all_start_methods():
-        multiprocessing.set_start_method("forkserver", force=True)
-
-
-def _stop_planner_pool() -> None:
-    """Stop the planner's worker processes with the server (else they outlive it).
-
-    The planner keeps one process pool per process (planner.plan._POOL) and offers no call
-    to stop it; until it does, the service reaches for it here.
-    """
-    pool = getattr(planner_plan, "_POOL", None)
-    if pool is not None:
-        pool.shutdown(wait=True, cancel_futures=True)
-        planner_plan._POOL = None
-
-
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The service for `settings` (default: from the environment)."""
     settings = settings or Settings()
@@ -67,7 +45,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        _safe_process_start()
         store = Store(settings.resolved_database_url())
         store.fail_stale(error_body(InterruptedPlanError.code,
                                     "the server stopped while the plan ran")["error"])
@@ -82,7 +59,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             yield
         finally:
             runner.shutdown()
-            _stop_planner_pool()
+            planner_plan.shutdown_pool()
             store.close()
 
     app = FastAPI(

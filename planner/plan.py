@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import multiprocessing
 import os
 import time
 from collections.abc import Callable
@@ -53,11 +54,26 @@ _POOL: ProcessPoolExecutor | None = None
 
 
 def _pool() -> ProcessPoolExecutor:
-    """One pool per process, kept warm between plans (its workers cache their solvers)."""
+    """One pool per process, kept warm between plans (its workers cache their solvers).
+
+    Workers start from a fork server where the platform has one: forking a process that runs
+    threads (the service does) can copy a lock another thread holds and hang the child.
+    """
     global _POOL
     if _POOL is None:
-        _POOL = ProcessPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 8)))
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else None)
+        _POOL = ProcessPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 8)),
+                                    mp_context=ctx)
     return _POOL
+
+
+def shutdown_pool() -> None:
+    """Stop the worker processes of large plans (a later plan starts them again)."""
+    global _POOL
+    if _POOL is not None:
+        _POOL.shutdown(wait=True, cancel_futures=True)
+        _POOL = None
 
 
 def _plan_legs(requests: list[MoveRequest], backend: str) -> list:
