@@ -20,14 +20,13 @@ The moves (robot `paper_robot()`, default limits unless said):
 - 20 % random pairs with random limits (each limit of each joint scaled by 0.2 to 3).
 
 Usage: ``python bench/limits.py [--moves 100000] [--ocp-moves 10000] [--workers 1]
-[--backends ruckig,toppra,ocp] [--seed 7]``. A replayable JSON of every failure or violation
-(up to five per backend) is printed.
+[--backends ruckig,toppra,ocp] [--seed 7]``. The replayable JSON of the first two failures
+of each kind (and of the first two violations) per backend is printed.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import time
 from collections import Counter
@@ -126,14 +125,13 @@ def run_chunk(args) -> dict:
         try:
             planned = backend.plan(req)
         except RivetplanError as exc:
-            out["failures"][type(exc).__name__] += 1
-            if len(out["examples"]) < 5:
-                out["examples"].append(("failure", move[0], exc.message[:300], req.to_json()))
+            name = type(exc).__name__
+            out["failures"][name] += 1
+            _example(out, f"failure {name}", move[0], exc.message, req)
             continue
         except Exception as exc:  # noqa: BLE001 -- counted: must be zero
             out["untyped"] += 1
-            if len(out["examples"]) < 5:
-                out["examples"].append(("untyped", move[0], repr(exc)[:300], req.to_json()))
+            _example(out, "untyped", move[0], repr(exc), req)
             continue
         out["status"][planned.status.split(" (")[0].split(";")[0]] += 1
         report = validate_move(planned)
@@ -141,10 +139,14 @@ def run_chunk(args) -> dict:
             out["ratio"][k] = max(out["ratio"][k], report.peak_ratio.get(k, 0.0))
         if not report.ok:
             out["violations"] += 1
-            if len(out["examples"]) < 5:
-                out["examples"].append(("violation", move[0], report.message()[:300],
-                                        req.to_json()))
+            _example(out, "violation", move[0], report.message(), req)
     return out
+
+
+def _example(out: dict, kind: str, category: str, message: str, req) -> None:
+    """Keep the first two examples of each kind (with their replayable request JSON)."""
+    if sum(1 for e in out["examples"] if e[0] == kind) < 2:
+        out["examples"].append((kind, category, message[:300], req.to_json()))
 
 
 def merge(parts: list[dict]) -> dict:
@@ -181,8 +183,11 @@ def bench(backend: str, n: int, seed: int, workers: int, chunk: int = 500) -> No
           ", ".join(f"{k} {v:.6f}" for k, v in tot["ratio"].items()))
     print(f"{backend}: wall {wall:.1f} s ({wall / max(n, 1) * 1e3:.2f} ms per move, "
           f"{workers} worker(s))")
-    for kind, cat, msg, req in tot["examples"][:5]:
-        print(f"{backend}: {kind} [{cat}] {msg}\n  replay: {json.dumps(json.loads(req))}")
+    shown: Counter = Counter()
+    for kind, cat, msg, req in tot["examples"]:
+        shown[kind] += 1
+        if shown[kind] <= 2:
+            print(f"{backend}: {kind} [{cat}] {msg}\n  replay: {req}")
 
 
 def main() -> None:
