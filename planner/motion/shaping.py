@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from dynamics.response import motion_response, target_modes
 from planner.motion.base import check_static, finish, infeasible
 from planner.motion.move import Move, Profile, merge_knots, profile_from_function
 from planner.motion.request import MoveRequest
-from planner.motion.ruckig_backend import RuckigBackend, ruckig_profile, torque_time_scale
+from planner.motion.ruckig_backend import ruckig_profile, torque_time_scale
 from planner.validate import validate_trajectory
 
 
@@ -99,7 +99,6 @@ class JerkTunedRuckigBackend:
     step: float = 0.9
     min_scale: float = 1e-3
     bisections: int = 12
-    ruckig: RuckigBackend = field(default_factory=RuckigBackend)
 
     def plan(self, request: MoveRequest) -> Move:
         started = time.perf_counter()
