@@ -41,4 +41,6 @@ def map_file():
 @settings(max_examples=25, deadline=None, derandomize=True,
           suppress_health_check=list(HealthCheck))
 def test_api_conforms_to_its_schema(case):
-    case.call_and_validate(checks=CHECKS)
+    # /readyz answers its documented 503 until the map (loading in a thread) is ready
+    used = [c for c in CHECKS if not (case.path == "/readyz" and c is checks.not_a_server_error)]
+    case.call_and_validate(checks=used)
