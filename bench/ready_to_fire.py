@@ -29,7 +29,7 @@ The moves, seeded (`hole_moves`):
 - 30 random reachable pairs: two random points of the reachable space in front of the robot
   (x in [0.45, 0.95] m, |y| <= 0.5 m, |z| <= 0.5 m, inside the reach), front_up branch.
 
-Usage: ``python bench/ready_to_fire.py [--moves 200] [--seed 20240613]``
+Usage: ``python bench/ready_to_fire.py [--moves 200] [--seed 20240613] [--repeat 1]``
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ METHODS = (
 PEERS = (("a", "ruckig_wait"), ("b", "zvd"), ("c", "ruckig_jerk"))
 
 
-def run(n_moves: int, seed: int):
+def run(n_moves: int, seed: int, repeat: int = 1):
     robot = paper_robot()
     moves, source = hole_moves(robot, n_moves, seed)
     backends = {name: make() for name, make in METHODS}
@@ -137,17 +137,21 @@ def run(n_moves: int, seed: int):
     rows = {name: [] for name in backends}
     for name, backend in backends.items():  # one method at a time over every move
         for req in requests:
-            t0 = time.perf_counter()
-            move = plan_move(req, backend)
-            wall = time.perf_counter() - t0
+            walls = []
+            for _ in range(repeat):  # the backends are deterministic: same move each time
+                t0 = time.perf_counter()
+                move = plan_move(req, backend)
+                walls.append(time.perf_counter() - t0)
+            wall = min(walls)
             rows[name].append((move.duration, move.residual.tip_amplitude,
                                move.ready_time(TOLERANCE_M), wall, move.status))
     return moves, source, {k: np.array([r[:4] for r in v]) for k, v in rows.items()}, rows
 
 
-def report(moves, source, stats, rows) -> None:
+def report(moves, source, stats, rows, repeat: int = 1) -> None:
     print(f"{len(moves)} moves ({source}) at the default limits; settle tolerance "
-          f"{TOLERANCE_M * 1e3:.2f} mm; medians")
+          f"{TOLERANCE_M * 1e3:.2f} mm; medians; solve time = wall clock of one plan_move"
+          + (f", best of {repeat} runs" if repeat > 1 else ""))
     print(f"{'method':<12} {'move [s]':>9} {'residual [mm]':>14} {'ready [s]':>10} "
           f"{'solve [ms]':>11}")
     med = {k: np.median(v, axis=0) for k, v in stats.items()}
@@ -179,9 +183,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--moves", type=int, default=200)
     parser.add_argument("--seed", type=int, default=20240613)
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="plan every move this many times, report the fastest wall time "
+                             "(filters out other processes on a shared machine)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR)
-    report(*run(args.moves, args.seed))
+    report(*run(args.moves, args.seed, args.repeat), repeat=args.repeat)
 
 
 if __name__ == "__main__":
