@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import brentq
 from scipy.signal import lfilter
 
 from dynamics.blow_train import BlowTrain, free_vibration  # noqa: F401 (re-exported)
@@ -176,10 +177,10 @@ class MotionResponse:
         while self.envelope(hi) > tolerance_m:
             hi *= 2.0
         lo = hi / 2.0 if hi > 1e-3 else 0.0
-        for _ in range(60):  # bisection on a decreasing function
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if self.envelope(mid) > tolerance_m else (lo, mid)
-        return hi
+        # the envelope is a sum of decaying exponentials: one root in the bracket
+        root = brentq(lambda tau: float(self.envelope(tau)) - tolerance_m, lo, hi,
+                      xtol=1e-12, rtol=1e-12)
+        return float(root + 2e-12 + 1e-12 * root)  # past the root: below the tolerance
 
 
 @dataclass(frozen=True)

@@ -153,7 +153,9 @@ def plan(
         for v in verdicts
         if v.reachable and not (opts.reject_unsuitable and v.cls == "unsuitable")
     ]
-    rejected = tuple(Rejection(v.id, v.cls, v.reason or v.cls) for v in verdicts if v not in usable)
+    kept = {id(v) for v in usable}  # identity: comparing verdicts field by field is O(n^2)
+    rejected = tuple(Rejection(v.id, v.cls, v.reason or v.cls) for v in verdicts
+                     if id(v) not in kept)
     if not usable:
         raise UnreachableError(
             f"none of the {len(verdicts)} holes can be riveted: "
@@ -293,11 +295,10 @@ def _timeline(robot, seq, configs, moves, gun, tolerance):
 def _max_torques(robot, moves, holes, gun):
     """max |tau_rigid| over the moves (2 ms and every breakpoint) and the dwells, and
     max |tau_total| including the impact torque at the blows' peak force, each (3,), [N m]."""
-    rigid = np.zeros(3)
-    for m in moves:
-        t = np.unique(np.r_[np.arange(0.0, m.duration, 2e-3), m.knots, m.duration])
-        q, qd, qdd, _ = m.evaluate(t)
-        rigid = np.maximum(rigid, np.abs(inverse_dynamics(robot, q, qd, qdd)).max(axis=0))
+    states = [m.evaluate(np.unique(np.r_[np.arange(0.0, m.duration, 2e-3), m.knots, m.duration]))
+              for m in moves]
+    q, qd, qdd = (np.concatenate([s[i] for s in states]) for i in range(3))
+    rigid = np.abs(inverse_dynamics(robot, q, qd, qdd)).max(axis=0)  # one batched call
     q_h = np.array([h.verdict.q for h in holes])
     e_h = np.array([h.verdict.push_direction for h in holes])
     g_h = gravity(robot, q_h)

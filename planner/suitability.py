@@ -192,8 +192,9 @@ def assess_holes(
     tip[hole_idx, branch_idx] = resp.peak_tip_deflection
     rows = {(int(h), int(b)): k for k, (h, b) in enumerate(zip(hole_idx, branch_idx, strict=True))}
     verdicts = []
+    ids = pattern.ids  # a property that builds the tuple: once, not once per hole
     for i in range(n):
-        hid = pattern.ids[i]
+        hid = ids[i]
         if reasons[i] is not None:
             verdicts.append(
                 HoleVerdict(

@@ -162,6 +162,13 @@ class PlanTrajectory:
                 pts.append(seg.t0 + np.asarray(seg.move.knots))
         return np.unique(np.concatenate(pts))
 
+    @property
+    def static_intervals(self) -> np.ndarray:
+        """The dwells' spans on the plan's clock, shape (k, 2), [s]: the arm stands still at
+        the hole's pose there (the validator's `static_intervals`)."""
+        spans = [(s.t0, s.t0 + s.duration) for s in self.segments if isinstance(s, DwellSegment)]
+        return np.array(spans, dtype=float).reshape(-1, 2)
+
     def _evaluate(self, t, left: bool):
         t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
         order = np.argsort(t, kind="stable")

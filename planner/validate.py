@@ -54,7 +54,10 @@ class Trajectory(Protocol):
     """What the validator needs: a duration [s] and exact evaluation at any time.
 
     evaluate(t (m,)) -> q, qd, qdd, jerk, each (m, 3). Optional attributes: `breakpoints` (the
-    times where the polynomial pieces meet, [s]) and `evaluate_left` (left limits there).
+    times where the polynomial pieces meet, [s]), `evaluate_left` (left limits there) and
+    `static_intervals` ((k, 2) sorted, disjoint [start, end] spans [s] in which the arm stands
+    still at one pose: there the grid is thinned to the span's ends and midpoint, every sample
+    of a constant state being the same check).
     """
 
     @property
@@ -142,7 +145,15 @@ def sample_times(
     if duration == 0:
         return np.zeros(1)
     n = max(min_samples, int(math.ceil(duration / max_step_s)) + 1)
-    parts = [np.linspace(0.0, duration, n)]
+    grid = np.linspace(0.0, duration, n)
+    static = getattr(traj, "static_intervals", None)
+    extra = []
+    if static is not None and len(static):
+        span = np.asarray(static, dtype=float).reshape(-1, 2)
+        k = np.maximum(np.searchsorted(span[:, 0], grid, side="right") - 1, 0)
+        grid = grid[~((grid > span[k, 0]) & (grid < span[k, 1]))]
+        extra = [span.ravel(), span.mean(axis=1)]
+    parts = [grid, *extra]
     knots = getattr(traj, "breakpoints", None)
     if knots is not None and len(knots) >= 2:
         knots = np.asarray(knots, dtype=float)

@@ -337,13 +337,17 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
         "ipopt.tol": 1e-5,
         "ipopt.constr_viol_tol": 1e-6,  # the arrival is made exact afterwards (projection)
         "ipopt.max_iter": 100,
-        "ipopt.mu_strategy": "adaptive",
-        "ipopt.adaptive_mu_globalization": "kkt-error",  # the default cycled on a few moves
-        # the warm start is near the optimum: start the barrier low, keep the point as given
-        "ipopt.mu_init": 1e-3,
+        # the warm start is near the optimum: start the barrier low and decrease it
+        # monotonically (the adaptive rule spent half of each solve choosing mu), keep the
+        # point as given
+        "ipopt.mu_strategy": "monotone",
+        "ipopt.mu_init": 1e-4,
         "ipopt.warm_start_init_point": "yes",
         "ipopt.bound_relax_factor": 0.0,
         "error_on_fail": False,
+        # the multipliers of the bounds and parameters are never read: skip computing them
+        "calc_lam_p": False,
+        "calc_lam_x": False,
     }
     opts.update(ipopt_options or {})
     if torque and not linear and not exact_torque_hessian:

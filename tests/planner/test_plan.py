@@ -133,3 +133,42 @@ def test_ocp_plan_arrives_quieter_than_ruckig():
     assert np.median(ocp) < np.median(rk)
     assert res["ocp"].summary.cycle_time_s < res["ruckig"].summary.cycle_time_s
     assert {h.move_backend for h in res["ocp"].holes} <= {"ocp", "ruckig"}
+
+
+class _NoStaticHints:
+    """The plan's trajectory without its `static_intervals`: the validator samples every dwell
+    on its full uniform grid."""
+
+    def __init__(self, traj):
+        self._traj = traj
+        self.duration = traj.duration
+        self.breakpoints = traj.breakpoints
+        self.evaluate = traj.evaluate
+        self.evaluate_left = traj.evaluate_left
+
+
+def test_thinned_dwells_validate_like_the_full_grid(example_plan):
+    from planner.validate import sample_times, validate_trajectory
+
+    req, res, _ = example_plan
+    traj = res.trajectory
+    spans = traj.static_intervals
+    assert spans.shape == (len(res.holes), 2)
+    t = sample_times(traj, 1e-2)
+    full = sample_times(_NoStaticHints(traj), 1e-2)
+    # the uniform grid's points inside the dwells are gone (the dwells are most of the cycle)
+    dwelling = float(np.sum(spans[:, 1] - spans[:, 0]))
+    assert dwelling > 0.5 * traj.duration
+    assert full.size - t.size > 0.9 * dwelling / 1e-2 - 3 * len(spans)
+    # grid points inside a dwell are gone; its ends and midpoint stay
+    k = np.searchsorted(spans[:, 0], t, side="right") - 1
+    inside = (k >= 0) & (t > spans[k, 0]) & (t < spans[k, 1])
+    assert np.isin(spans.mean(axis=1), t[inside]).all()
+    assert inside.sum() == len(spans)
+    assert np.isin(spans.ravel(), t).all()
+    a = validate_trajectory(traj, ROBOT, req.limits, max_step_s=1e-2)
+    b = validate_trajectory(_NoStaticHints(traj), ROBOT, req.limits, max_step_s=1e-2)
+    assert a.ok and b.ok
+    assert a.peak_ratio.keys() == b.peak_ratio.keys()
+    for kind, r in a.peak_ratio.items():
+        assert r == pytest.approx(b.peak_ratio[kind], rel=1e-9, abs=1e-12)
