@@ -34,6 +34,7 @@ SLACK_PRICE_S = 1.0  # [s] per tolerance of residual above the bound (an exact p
 LINEAR_ROUNDS = 3  # re-linearisations of the torque rows before the exact NLP
 MARGIN_RETRIES = 2  # re-solves with a wider torque margin after a torque violation
 START_SLACK = 1.0  # the warm start may exceed jerk and acceleration limits by this factor
+VELOCITY_NEAR = 0.9  # ruckig's peak |qd| / limit from which the velocity rows start in the NLP
 _MODELS: dict[tuple, ocp_model.OcpModel] = {}
 _METRICS: dict[int, np.ndarray] = {}
 
@@ -119,7 +120,15 @@ class MoveProblem:
         # any rest-to-rest move of time T within the acceleration and jerk limits peaks below
         # a T / 2 - a^2 / (2 j): without a chance of reaching the limit, leave velocity out
         peak = lim.acceleration * self.t_max / 2 - lim.acceleration**2 / (2 * lim.jerk)
-        self.velocity = bool(np.any(peak >= lim.velocity * (1 - BOUND_SHRINK)))
+        reachable = bool(np.any(peak >= lim.velocity * (1 - BOUND_SHRINK)))
+        # ... and where it could, take the velocity rows (dense in a~: they double an IPOPT
+        # iteration's cost) only if ruckig's time-optimal move comes near the limit; otherwise
+        # they are added when the validator finds the move too fast (`_attempt`)
+        if reachable:  # a prediction only: the validator has the last word
+            t = np.linspace(0.0, warm.duration, 65)
+            ruckig_peak = np.abs(warm.evaluate(t)[1]).max(axis=0) / lim.velocity
+            reachable = bool(np.any(ruckig_peak >= VELOCITY_NEAR))
+        self.velocity = reachable
         self.params = ocp_model.pack_params(
             q0=self.q0,
             scale=self.scale,
@@ -340,6 +349,27 @@ class MoveProblem:
         }
         return profile, info, w
 
+    def _attempt(self, torque: str, started: float, extra: dict, w0=None, t_min: float = 1.0,
+                 lin: np.ndarray | None = None):
+        """One solve and its validation -> (Move or None, profile, info, w, LimitViolation or
+        None). A velocity violation while the NLP has no velocity rows adds them and solves
+        again, from the answer; other violations are returned for the caller's stage logic."""
+        while True:
+            profile, info, w = self.solve(torque, w0, t_min, lin)
+            info.update(extra)
+            try:
+                move = finish(self.request, profile, self.backend.name, "optimal", started, info,
+                              self.tm)
+                return move, profile, info, w, None
+            except LimitViolation as exc:
+                kinds = {v.kind for v in exc.report.violations}
+                if "velocity" in kinds and not self.velocity:
+                    self.velocity = True
+                    extra = {**extra, "velocity_rows_added": True}
+                    w0 = w
+                    continue
+                return None, profile, info, w, exc
+
     def solve_lazy_torque(self, started: float) -> Move:
         """Torque and joint range, lazily (each stage only when the validator asks for it):
 
@@ -352,8 +382,10 @@ class MoveProblem:
         3. the exact NLP (CasADi dynamics at the knots and midpoints, lifted knot states,
            joint range), warm-started from the last answer, its margin widened after a torque
            violation (MARGIN_RETRIES times).
+
+        Velocity rows likewise join any stage whose move the validator finds too fast.
         """
-        name, req = self.backend.name, self.request
+        req = self.request
         lifted_kinds = {"torque", "position"}
         k = self.torque_scale()
         info0: dict = {}
@@ -362,15 +394,14 @@ class MoveProblem:
         w0, iterate = None, self.warm.time_scaled(max(k, 1.0))
         need_exact = False
         if k <= 1.0:
-            profile, info, w0 = self.solve("none")
-            try:
-                return finish(req, profile, name, "optimal", started, info, self.tm)
-            except LimitViolation as exc:
-                kinds = {v.kind for v in exc.report.violations}
-                if not kinds <= lifted_kinds:
-                    raise
-                need_exact = "position" in kinds
-                iterate, info0 = profile, {"iterations_without_torque": info["iterations"]}
+            move, profile, info, w0, exc = self._attempt("none", started, {})
+            if move is not None:
+                return move
+            kinds = {v.kind for v in exc.report.violations}
+            if not kinds <= lifted_kinds:
+                raise exc
+            need_exact = "position" in kinds
+            iterate, info0 = profile, {"iterations_without_torque": info["iterations"]}
         else:
             info0 = {"predicted_torque": True}
         margin = self.backend.torque_margin
@@ -379,22 +410,21 @@ class MoveProblem:
             rounds += 1
             self.set_torque_margin(margin)
             try:
-                profile, info, w0 = self.solve("linear", w0, max(k, 1.0),
-                                               self.linearization(iterate))
+                move, profile, info, w0, exc = self._attempt(
+                    "linear", started, {**info0, "torque_margin": margin, "linear_rounds": rounds},
+                    w0, max(k, 1.0), self.linearization(iterate))
             except InfeasibleMotionError:
                 break
-            info.update(info0, torque_margin=margin, linear_rounds=rounds)
-            try:
-                return finish(req, profile, name, "optimal", started, info, self.tm)
-            except LimitViolation as exc:
-                found = exc.report.violations
-                if not {v.kind for v in found} <= lifted_kinds:
-                    raise
-                need_exact = any(v.kind == "position" for v in found)
-                torque = [v.excess for v in found if v.kind == "torque"]
-                if torque:
-                    margin = min(0.5, margin + max(torque) + 0.005)
-                iterate = profile
+            if move is not None:
+                return move
+            found = exc.report.violations
+            if not {v.kind for v in found} <= lifted_kinds:
+                raise exc
+            need_exact = any(v.kind == "position" for v in found)
+            torque = [v.excess for v in found if v.kind == "torque"]
+            if torque:
+                margin = min(0.5, margin + max(torque) + 0.005)
+            iterate = profile
         info0["linear_rounds"] = rounds
         if w0 is not None:
             a = w0[1 : 1 + 3 * (self.n - 1)].reshape(self.n - 1, 3)
@@ -402,28 +432,28 @@ class MoveProblem:
             w0 = self.assemble(lay, float(w0[0]), a)
         for attempt in range(MARGIN_RETRIES + 1):
             self.set_torque_margin(margin)
+            extra = {**info0, "torque_margin": margin, "position_margin": self.position_margin}
             try:
-                profile, info, w = self.solve("exact", w0=w0, t_min=max(k, 1.0))
+                move, profile, info, w, exc = self._attempt("exact", started, extra, w0,
+                                                            max(k, 1.0))
             except InfeasibleMotionError:
                 if w0 is None:
                     raise
                 # IPOPT failed from the last answer: start again from ruckig
-                profile, info, w = self.solve("exact", w0=None, t_min=max(k, 1.0))
-                info["restarted_from_ruckig"] = True
-            info.update(info0, torque_margin=margin, position_margin=self.position_margin)
-            try:
-                return finish(req, profile, name, "optimal", started, info, self.tm)
-            except LimitViolation as exc:
-                found = exc.report.violations
-                if not {v.kind for v in found} <= lifted_kinds or attempt == MARGIN_RETRIES:
-                    raise
-                torque = [v.excess for v in found if v.kind == "torque"]
-                if torque:
-                    margin = min(0.5, margin + max(torque) + 0.01)
-                over = [abs(v.value - v.limit) for v in found if v.kind == "position"]
-                if over:
-                    self.position_margin += max(over) + 1e-3
-                w0 = w
+                move, profile, info, w, exc = self._attempt(
+                    "exact", started, {**extra, "restarted_from_ruckig": True}, None, max(k, 1.0))
+            if move is not None:
+                return move
+            found = exc.report.violations
+            if not {v.kind for v in found} <= lifted_kinds or attempt == MARGIN_RETRIES:
+                raise exc
+            torque = [v.excess for v in found if v.kind == "torque"]
+            if torque:
+                margin = min(0.5, margin + max(torque) + 0.01)
+            over = [abs(v.value - v.limit) for v in found if v.kind == "position"]
+            if over:
+                self.position_margin += max(over) + 1e-3
+            w0 = w
         raise AssertionError("unreachable")  # pragma: no cover
 
     def linearization(self, profile: Profile) -> np.ndarray:

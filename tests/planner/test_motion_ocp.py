@@ -118,3 +118,22 @@ def test_holds_the_torque_limit_that_ruckig_breaks_and_beats_both():
     rk, tp = RuckigBackend().plan(req), ToppraBackend().plan(req)
     assert rk.status.startswith("time_scaled_for_torque")
     assert ocp.ready_time() < min(rk.ready_time(), tp.ready_time())
+
+
+def test_velocity_rows_join_when_the_validator_finds_the_move_too_fast(monkeypatch):
+    from planner.motion import ocp_problem
+    from planner.validate import validate_trajectory
+
+    # a long joint-1 swing: ruckig cruises at the velocity limit
+    req = MoveRequest(ROBOT, np.array([-2.0, -0.6, 1.4]), np.array([2.0, -0.6, 1.4]))
+    predicted = BACKEND.plan(req)
+    assert predicted.backend == "ocp" and predicted.info["velocity_constraints"]
+    assert "velocity_rows_added" not in predicted.info
+    monkeypatch.setattr(ocp_problem, "VELOCITY_NEAR", math.inf)  # never predicted
+    lazy = BACKEND.plan(req)
+    assert lazy.backend == "ocp" and lazy.info["velocity_rows_added"]
+    assert lazy.info["velocity_constraints"]
+    assert_valid([lazy])
+    peak = validate_trajectory(lazy.profile, ROBOT, req.limits).peak_ratio["velocity"]
+    assert 0.99 < peak <= 1.0 + 1e-9  # the limit binds, and holds
+    assert lazy.duration == pytest.approx(predicted.duration, rel=1e-3)
