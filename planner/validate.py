@@ -340,9 +340,11 @@ def check_move(move, rtol: float = RTOL):
 
 
 def limit_violation(request, backend: str, report: ValidationReport) -> LimitViolation:
-    """A LimitViolation for `report` on `request` (logged with the replayable JSON)."""
+    """A LimitViolation for `report` on `request` (logged with the replayable JSON, at INFO:
+    the OCP's lazy stages catch most of these and go on; one that reaches a caller is reported
+    there)."""
     text = request.to_json()
-    logger.warning("%s move breaks limits: %s; request %s", backend, report.message(), text)
+    logger.info("%s move breaks limits: %s; request %s", backend, report.message(), text)
     details = [v.to_dict() for v in report.violations] + [
         {"backend": backend, "request_json": text}
     ]

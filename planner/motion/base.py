@@ -30,9 +30,10 @@ class Backend(Protocol):
 
 
 def infeasible(request: MoveRequest, backend: str, message: str, **details: Any):
-    """An InfeasibleMotionError naming the backend and carrying the replayable request JSON."""
+    """An InfeasibleMotionError naming the backend and carrying the replayable request JSON
+    (logged at INFO: a caller that cannot recover from it reports it)."""
     text = request.to_json()
-    logger.warning("%s: %s; request %s", backend, message, text)
+    logger.info("%s: %s; request %s", backend, message, text)
     err = InfeasibleMotionError(
         f"{backend}: {message}", [{"backend": backend, **details, "request_json": text}]
     )
