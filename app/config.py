@@ -14,6 +14,7 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_LOG_LEVEL | info | logging level |
 | RIVETPLAN_BACKGROUND_ABOVE_HOLES | 200 | larger plans answer 202 and run in the background |
 | RIVETPLAN_GZIP_MIN_BYTES | 1000 | responses at least this large are gzipped when accepted |
+| RIVETPLAN_WARM_POOL | true | start the workers of large plans (and their solvers) at start-up |
 """
 
 from __future__ import annotations
@@ -50,6 +51,9 @@ class Settings(BaseSettings):
         default=200, ge=0, description="plans with more holes run in the background (202)"
     )
     gzip_min_bytes: int = Field(default=1000, ge=0, description="smallest gzipped response [B]")
+    warm_pool: bool = Field(
+        default=True, description="start the planner's worker processes and build their "
+        "solvers at start-up, so that the first large plan does not wait for them")
 
     @field_validator("database_url", "map_file", "api_key", mode="before")
     @classmethod

@@ -1,14 +1,17 @@
 """The FastAPI application: `create_app(settings)` wires settings, store, map, runner, routes.
 
 Start-up opens the store (and fails the plans a dead server left running), starts loading the
-vibration map in the background (GET /readyz answers 200 once it is in) and starts the plan
-runner; shutdown stops the runner (running plans stop at their next progress report and are
-stored as failed) and closes the store.
+vibration map in the background (GET /readyz answers 200 once it is in), starts the plan
+runner and, unless RIVETPLAN_WARM_POOL is false, starts the planner's worker processes in the
+background (each builds its solvers: the first large plan then waits for none). Shutdown
+stops the runner (running plans stop at their next progress report and are stored as failed)
+and the workers, and closes the store.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -38,6 +41,14 @@ def _configure_logging(level: str) -> None:
         logging.getLogger(name).setLevel(level.upper())
 
 
+def _warm_pool(robot) -> None:
+    try:
+        planner_plan.start_pool(robot)
+        logger.info("planner worker processes ready")
+    except Exception:  # a cold pool only costs the first large plan time
+        logger.exception("could not start the planner's worker processes ahead of time")
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The service for `settings` (default: from the environment)."""
     settings = settings or Settings()
@@ -52,6 +63,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         maps_ = MapHolder(settings.map_file, robot_)
         maps_.start()
         runner = PlanRunner(store, robot_)
+        warmer = threading.Thread(target=_warm_pool, args=(robot_,), name="pool-warmer",
+                                  daemon=True)
+        if settings.warm_pool:
+            warmer.start()
         app.state.service = ServiceState(settings=settings, store=store, robot=robot_,
                                          maps=maps_, runner=runner)
         logger.info("rivetplan service up: store %s", store.engine.url.render_as_string())
@@ -59,6 +74,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             yield
         finally:
             runner.shutdown()
+            if warmer.is_alive():  # let it finish, or it starts a pool after the stop
+                warmer.join(timeout=60)
             planner_plan.shutdown_pool()
             store.close()
 

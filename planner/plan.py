@@ -18,6 +18,7 @@ import logging
 import math
 import multiprocessing
 import os
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -51,29 +52,68 @@ VALIDATION_STEP_S = 1e-2  # plus every breakpoint; each move passed it at 0.5 ms
 
 Progress = Callable[[float], None]
 _POOL: ProcessPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()  # a service may start the pool while a plan asks for it
 
 
-def _pool() -> ProcessPoolExecutor:
+def _prepare_worker(robot: RobotModel | None) -> None:
+    if robot is not None:
+        from planner.motion.ocp import OcpBackend  # noqa: PLC0415 -- in the worker only
+
+        OcpBackend().prepare(robot)
+
+
+def _pool(robot: RobotModel | None = None) -> ProcessPoolExecutor:
     """One pool per process, kept warm between plans (its workers cache their solvers).
 
     Workers start from a fork server where the platform has one: forking a process that runs
-    threads (the service does) can copy a lock another thread holds and hang the child.
+    threads (the service does) can copy a lock another thread holds and hang the child. The
+    fork server imports the planner once, so a worker starts without importing it again.
+    With `robot`, a new pool's workers build every OCP solver for it as they start.
     """
     global _POOL
-    if _POOL is None:
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else None)
-        _POOL = ProcessPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 8)),
-                                    mp_context=ctx)
+    with _POOL_LOCK:
+        return _POOL or _new_pool(robot)
+
+
+def _new_pool(robot: RobotModel | None) -> ProcessPoolExecutor:
+    global _POOL
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else None)
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload(["planner.plan"])
+    _POOL = ProcessPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 8)),
+                                mp_context=ctx, initializer=_prepare_worker, initargs=(robot,))
     return _POOL
+
+
+def start_pool(robot: RobotModel | None = None) -> None:
+    """Start the worker processes now rather than at the first large plan (a service does
+    this at start-up); with `robot`, each also builds its OCP solvers for it. Returns once
+    every worker is up and ready."""
+    pool = _pool(robot)
+    n = pool._max_workers or 1
+    if n == 1:
+        pool.submit(_meet, None).result()
+        return
+    with pool._mp_context.Manager() as manager:
+        barrier = manager.Barrier(n)
+        for f in [pool.submit(_meet, barrier) for _ in range(n)]:
+            f.result()
+
+
+def _meet(barrier) -> None:
+    """Hold a worker until every worker holds one (so that each of n tasks starts its own)."""
+    if barrier is not None:
+        barrier.wait(timeout=600)
 
 
 def shutdown_pool() -> None:
     """Stop the worker processes of large plans (a later plan starts them again)."""
     global _POOL
-    if _POOL is not None:
-        _POOL.shutdown(wait=True, cancel_futures=True)
-        _POOL = None
+    with _POOL_LOCK:
+        pool, _POOL = _POOL, None
+    if pool is not None:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _plan_legs(requests: list[MoveRequest], backend: str) -> list:

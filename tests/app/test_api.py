@@ -33,7 +33,7 @@ def map_file(tmp_path_factory):
 
 
 def make_client(tmp_path, map_file, **overrides) -> TestClient:
-    settings = Settings(data_dir=tmp_path, map_file=map_file, **overrides)
+    settings = Settings(data_dir=tmp_path, map_file=map_file, **{"warm_pool": False, **overrides})
     return TestClient(create_app(settings), raise_server_exceptions=False)
 
 

@@ -24,7 +24,8 @@ CHECKS = [checks.not_a_server_error, checks.status_code_conformance,
           checks.response_headers_conformance]
 
 _DIR = Path(tempfile.mkdtemp(prefix="rivetplan-schemathesis-"))
-APP = create_app(Settings(data_dir=_DIR / "data", map_file=_DIR / "map30.npz", max_holes=50))
+APP = create_app(Settings(data_dir=_DIR / "data", map_file=_DIR / "map30.npz", max_holes=50,
+                          warm_pool=False))
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP).exclude(method="POST",
                                                                      path="/v1/plans")
 

@@ -172,3 +172,32 @@ def test_thinned_dwells_validate_like_the_full_grid(example_plan):
     assert a.peak_ratio.keys() == b.peak_ratio.keys()
     for kind, r in a.peak_ratio.items():
         assert r == pytest.approx(b.peak_ratio[kind], rel=1e-9, abs=1e-12)
+
+
+def _models_in_worker(barrier):
+    import os
+
+    from planner.motion import ocp_problem
+
+    barrier.wait(timeout=120)  # one task per worker
+    return os.getpid(), len(ocp_problem._MODELS)
+
+
+def test_start_pool_starts_every_worker_with_its_solvers():
+    from planner import plan as planner_plan
+
+    planner_plan.shutdown_pool()
+    try:
+        planner_plan.start_pool(ROBOT)
+        pool = planner_plan._POOL
+        n = pool._max_workers
+        assert len(pool._processes) == n
+        with pool._mp_context.Manager() as manager:
+            barrier = manager.Barrier(n)
+            found = [f.result() for f in [pool.submit(_models_in_worker, barrier)
+                                          for _ in range(n)]]
+        variants = 2 * 3 * 2  # velocity rows or not, three torque modes, two IPOPT option sets
+        assert sorted(pid for pid, _ in found) == sorted(pool._processes)
+        assert all(count == variants for _, count in found)
+    finally:
+        planner_plan.shutdown_pool()
