@@ -1,9 +1,9 @@
 """The FastAPI application: `create_app(settings)` wires settings, store, map, runner, routes.
 
 Start-up opens the store (and fails the plans a dead server left running), starts loading the
-vibration map in the background (GET /readyz answers 200 once it is in), starts the plan
-runner and, unless RIVETPLAN_WARM_POOL is false, starts the planner's worker processes in the
-background (each builds its solvers: the first large plan then waits for none). Shutdown
+vibration map in the background, starts the plan runner and, unless RIVETPLAN_WARM_POOL is
+false, starts the planner's worker processes in the background (each builds its solvers: the
+first large plan then waits for none). GET /readyz answers 200 once both are done. Shutdown
 stops the runner (running plans stop at their next progress report and are stored as failed)
 and the workers, and closes the store.
 """
@@ -41,12 +41,14 @@ def _configure_logging(level: str) -> None:
         logging.getLogger(name).setLevel(level.upper())
 
 
-def _warm_pool(robot) -> None:
+def _warm_pool(robot, done: threading.Event) -> None:
     try:
         planner_plan.start_pool(robot)
         logger.info("planner worker processes ready")
     except Exception:  # a cold pool only costs the first large plan time
         logger.exception("could not start the planner's worker processes ahead of time")
+    finally:
+        done.set()
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -63,12 +65,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         maps_ = MapHolder(settings.map_file, robot_)
         maps_.start()
         runner = PlanRunner(store, robot_)
-        warmer = threading.Thread(target=_warm_pool, args=(robot_,), name="pool-warmer",
-                                  daemon=True)
+        workers_ready = threading.Event()
+        warmer = threading.Thread(target=_warm_pool, args=(robot_, workers_ready),
+                                  name="pool-warmer", daemon=True)
         if settings.warm_pool:
             warmer.start()
+        else:
+            workers_ready.set()
         app.state.service = ServiceState(settings=settings, store=store, robot=robot_,
-                                         maps=maps_, runner=runner)
+                                         maps=maps_, runner=runner, workers_ready=workers_ready)
         logger.info("rivetplan service up: store %s", store.engine.url.render_as_string())
         try:
             yield

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 from fastapi import Depends, Request
@@ -77,6 +77,7 @@ class ServiceState:
     robot: RobotModel
     maps: MapHolder
     runner: Any  # app.routes.plan_runner.PlanRunner
+    workers_ready: threading.Event = field(default_factory=threading.Event)  # warm-up done
 
 
 def service(request: Request) -> ServiceState:
@@ -117,8 +118,8 @@ ERROR_DESCRIPTIONS = {
     415: "unsupported_media_type: the body is not JSON",
     422: "invalid_request (the body or a parameter does not validate; one detail per field), "
          "or unreachable / infeasible (nothing can be planned)",
-    503: "not_ready (the vibration map is loading or failed to load), or timeout (the plan ran "
-         "past its time limit)",
+    503: "not_ready (the vibration map is loading or failed to load; on /readyz also while "
+         "the planner's worker processes start), or timeout (the plan ran past its time limit)",
 }
 POST_ERRORS = (401, 413, 415, 422, 503)
 

@@ -1,9 +1,11 @@
-"""GET /healthz (the process answers) and GET /readyz (the vibration map is loaded)."""
+"""GET /healthz (the process answers) and GET /readyz (the vibration map is loaded and the
+planner's worker processes have started, RIVETPLAN_WARM_POOL)."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter
 
+from app.errors import NotReadyError
 from app.routes.deps import State, error_responses
 from app.schemas import Health, Ready
 
@@ -18,4 +20,7 @@ def healthz() -> dict:
 @router.get("/readyz", response_model=Ready, responses=error_responses(503))
 def readyz(state: State) -> dict:
     state.maps.get(wait_s=0.0)  # NotReadyError / MapFileError -> 503
+    if not state.workers_ready.is_set():
+        raise NotReadyError("the planner's worker processes are starting; retry shortly",
+                            [{"resource": "planner_workers"}])
     return {"status": "ready"}

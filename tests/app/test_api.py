@@ -59,6 +59,22 @@ def test_health_and_readiness(client):
     assert client.get("/readyz").json() == {"status": "ready"}
 
 
+def test_readiness_waits_for_the_planner_workers(tmp_path, map_file):
+    from planner import plan as planner_plan
+
+    planner_plan.shutdown_pool()
+    with make_client(tmp_path, map_file, warm_pool=True) as c:
+        c.app.state.service.maps.wait(30)
+        state = c.app.state.service
+        if not state.workers_ready.is_set():  # building the solvers takes seconds
+            error_of(c.get("/readyz"), 503, "not_ready")
+        assert state.workers_ready.wait(120)
+        assert c.get("/readyz").json() == {"status": "ready"}
+        pool = planner_plan._POOL
+        assert pool is not None and len(pool._processes) == pool._max_workers
+    assert planner_plan._POOL is None  # shutdown stops the workers
+
+
 def test_readiness_is_503_when_the_map_cannot_be_loaded(tmp_path):
     bad = tmp_path / "not_a_map.npz"
     bad.write_bytes(b"garbage")
