@@ -134,7 +134,9 @@ def _moves(requests, backend, deadline, progress) -> list:
             progress(0.2 + 0.7 * (i + 1) / len(requests))
         return moves
     pool = _pool()
-    size = max(4, len(requests) // (4 * (pool._max_workers or 1)))
+    # small chunks: the last ones finish close together (a move takes 10-50 ms; one more
+    # round trip to a worker well under one)
+    size = max(2, math.ceil(len(requests) / (16 * (pool._max_workers or 1))))
     chunks = [requests[i : i + size] for i in range(0, len(requests), size)]
     futures = [pool.submit(_plan_legs, c, backend) for c in chunks]
     for k, fut in enumerate(futures):
