@@ -11,7 +11,7 @@ import numpy as np
 from dynamics.response import TargetModes
 from dynamics.rigid_body import casadi_dynamics
 from planner.errors import InfeasibleMotionError
-from planner.motion.move import Move, Profile, residual_of
+from planner.motion.move import Move, Profile, residual_of, rest_profile
 from planner.motion.request import MoveRequest
 from planner.validate import ValidationReport, limit_violation, validate_trajectory
 
@@ -75,6 +75,17 @@ def finish(
         solve_time_s=time.perf_counter() - started,
         info=dict(info or {}),
     )
+
+
+def begin(request: MoveRequest, backend: str) -> tuple[float, Move | None]:
+    """What every backend's `plan` does first -> (started, the validated rest Move when the
+    move has zero length, else None): the clock starts, and `check_static` runs."""
+    started = time.perf_counter()
+    check_static(request, backend)
+    if np.array_equal(request.current_q, request.target_q):
+        return started, finish(request, rest_profile(request.current_q), backend, "optimal",
+                               started)
+    return started, None
 
 
 def check_static(request: MoveRequest, backend: str) -> None:

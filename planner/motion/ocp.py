@@ -34,12 +34,10 @@ import logging
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from dynamics.errors import RivetplanError
 from dynamics.robot import RobotModel
-from planner.motion.base import check_static, finish, infeasible
-from planner.motion.move import Move, rest_profile
+from planner.motion.base import begin, finish, infeasible
+from planner.motion.move import Move
 from planner.motion.ocp_problem import (  # noqa: F401 -- re-exported for callers and tests
     _MODELS,
     SMOOTHING,
@@ -85,11 +83,9 @@ class OcpBackend:
                     get_model(robot, self.n_intervals, velocity, torque, opts)
 
     def plan(self, request: MoveRequest) -> Move:
-        started = time.perf_counter()
-        check_static(request, self.name)
-        if np.array_equal(request.current_q, request.target_q):
-            return finish(request, rest_profile(request.current_q), self.name, "optimal",
-                          started)
+        started, rest = begin(request, self.name)
+        if rest is not None:
+            return rest
         lim = request.limits
         try:
             warm = ruckig_profile(request.current_q, request.target_q, lim.velocity,

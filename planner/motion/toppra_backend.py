@@ -27,14 +27,13 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from dynamics.rigid_body import coriolis, gravity, mass_matrix
-from planner.motion.base import check_static, finish, infeasible
-from planner.motion.move import Move, Profile, merge_knots, profile_from_function, rest_profile
+from planner.motion.base import begin, finish, infeasible
+from planner.motion.move import Move, Profile, merge_knots, profile_from_function
 from planner.motion.request import MoveRequest
 from planner.motion.ruckig_backend import scale_for_torque
 from planner.validate import limit_violation, validate_trajectory
@@ -179,11 +178,9 @@ class ToppraBackend:
     name: str = "toppra"
 
     def plan(self, request: MoveRequest) -> Move:
-        started = time.perf_counter()
-        check_static(request, self.name)
-        if np.array_equal(request.current_q, request.target_q):
-            return finish(request, rest_profile(request.current_q), self.name, "optimal",
-                          started)
+        started, rest = begin(request, self.name)
+        if rest is not None:
+            return rest
         report, first = None, None
         for torque_margin in TORQUE_MARGINS:
             profile, info = self._attempt(request, torque_margin)
