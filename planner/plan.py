@@ -70,7 +70,6 @@ def _pool(robot: RobotModel | None = None) -> ProcessPoolExecutor:
     fork server imports the planner once, so a worker starts without importing it again.
     With `robot`, a new pool's workers build every OCP solver for it as they start.
     """
-    global _POOL
     with _POOL_LOCK:
         return _POOL or _new_pool(robot)
 

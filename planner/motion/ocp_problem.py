@@ -120,15 +120,14 @@ class MoveProblem:
         # any rest-to-rest move of time T within the acceleration and jerk limits peaks below
         # a T / 2 - a^2 / (2 j): without a chance of reaching the limit, leave velocity out
         peak = lim.acceleration * self.t_max / 2 - lim.acceleration**2 / (2 * lim.jerk)
-        reachable = bool(np.any(peak >= lim.velocity * (1 - BOUND_SHRINK)))
+        self.velocity = bool(np.any(peak >= lim.velocity * (1 - BOUND_SHRINK)))
         # ... and where it could, take the velocity rows (dense in a~: they double an IPOPT
         # iteration's cost) only if ruckig's time-optimal move comes near the limit; otherwise
         # they are added when the validator finds the move too fast (`_attempt`)
-        if reachable:  # a prediction only: the validator has the last word
+        if self.velocity:  # a prediction only: the validator has the last word
             t = np.linspace(0.0, warm.duration, 65)
             ruckig_peak = np.abs(warm.evaluate(t)[1]).max(axis=0) / lim.velocity
-            reachable = bool(np.any(ruckig_peak >= VELOCITY_NEAR))
-        self.velocity = reachable
+            self.velocity = bool(np.any(ruckig_peak >= VELOCITY_NEAR))
         self.params = ocp_model.pack_params(
             q0=self.q0,
             scale=self.scale,
