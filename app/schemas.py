@@ -110,6 +110,10 @@ class PlanOptions(_In):
     settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m,
                                       description="residual tip amplitude at which the gun "
                                                   "fires [m]")
+    cancel_ringing: bool = Field(_OPTIONS.cancel_ringing,
+                                 description="each move starts in the ringing the last rivet "
+                                             "left and cancels it on the way (ocp); false: "
+                                             "moves planned from rest, the ringing waited out")
 
 
 class PlanRequest(HolePattern):

@@ -231,7 +231,9 @@ def _move(seg: MoveSegment) -> dict:
             "backend": move.backend, "status": move.status, "solve_time_s": move.solve_time_s,
             "current_q": _arr(req.current_q), "target_q": _arr(req.target_q),
             "options": req.options.to_dict(), "knots": _arr(p.knots), "q": _arr(p.q),
-            "qd": _arr(p.qd), "qdd": _arr(p.qdd), "jerk": _arr(p.jerk)}
+            "qd": _arr(p.qd), "qdd": _arr(p.qdd), "jerk": _arr(p.jerk),
+            "current_state": _arr(req.current_state),
+            "departure_state": None if seg.departure_state is None else _arr(seg.departure_state)}
 
 
 def _dwell(seg: DwellSegment) -> dict:
@@ -276,13 +278,16 @@ def decode_trajectory(data: bytes) -> PlanTrajectory:
     for d in doc["segments"]:
         if d["kind"] == "move":
             req = MoveRequest(robot, d["current_q"], d["target_q"], limits,
-                              MoveOptions(**{k: float(v) for k, v in d["options"].items()}))
+                              MoveOptions(**{k: float(v) for k, v in d["options"].items()}),
+                              current_state=d.get("current_state"))
             profile = Profile(*(np.array(d[k], dtype=float).reshape(-1, 3) if k != "knots"
                                 else np.array(d[k], dtype=float)
                                 for k in ("knots", "q", "qd", "qdd", "jerk")))
             move = Move(request=req, profile=profile, backend=d["backend"], status=d["status"],
                         residual=residual_of(req, profile), solve_time_s=d["solve_time_s"])
-            segments.append(MoveSegment(t0=d["t0"], move=move, target=_tm(d["target"])))
+            dep = d.get("departure_state")
+            segments.append(MoveSegment(t0=d["t0"], move=move, target=_tm(d["target"]),
+                                        departure_state=None if dep is None else np.array(dep)))
         else:
             gun = dict(d["gun"])
             segments.append(DwellSegment(t0=d["t0"], hole=d["hole"], q=np.array(d["q"]),

@@ -99,3 +99,36 @@ def rk45_impact_response(
                 best = max(best, -r.fun)
             peaks[i] = max(peaks[i], best)
     return peaks[:3], peaks[3]
+
+
+def rk_motion_vibration(robot: RobotModel, zeta: float, profile, x0=None, stiffness=None,
+                        rtol: float = 1e-10, atol: float = 1e-14) -> np.ndarray:
+    """(d, d') at the end of `profile` under the model of record, integrated by scipy:
+
+        d'' = -qdd(t) - M(q(t))^-1 (C(q(t)) d' + K d),  C = M Phi diag(2 zeta w) Phi^T M
+
+    with M, C and the modes recomputed at q(t) at every step (no freezing at all), knot
+    interval by knot interval (qdd has kinks there). x0 (6,) [rad, rad/s]; -> (6,).
+    The independent answer that `dynamics.propagation` must converge to.
+    """
+    k = robot.stiffness if stiffness is None else np.asarray(stiffness, dtype=float)
+    kmat = np.diag(k)
+    knots = np.asarray(profile.knots, dtype=float)
+    x = np.zeros(6) if x0 is None else np.asarray(x0, dtype=float).copy()
+
+    def rhs(t, y):
+        q, _, qdd, _ = profile.evaluate(np.array([t]))
+        mass = mass_matrix(robot, q)[0]
+        from dynamics.modal import generalized_modes  # noqa: PLC0415
+
+        modes = generalized_modes(mass[None], k)
+        c = damping_matrix(mass, modes.shapes[0], modes.omega[0], zeta)
+        acc = -qdd[0] - np.linalg.solve(mass, c @ y[3:] + kmat @ y[:3])
+        return np.r_[y[3:], acc]
+
+    for a, b in zip(knots[:-1], knots[1:], strict=True):
+        if b <= a:
+            continue
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=atol)
+        x = sol.y[:, -1]
+    return x

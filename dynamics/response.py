@@ -1,16 +1,18 @@
 """Forced response of the flexible joints, exact by modal superposition (Eq. 13-15).
 
-Riveting (at a fixed pose q): M d'' + C d' + K d = J^T e F(t), C modal with ratio zeta. In
-mass-normalised modal coordinates every mode is a unit-mass damped oscillator
-    eta_i'' + 2 zeta w_i eta_i' + w_i^2 eta_i = b_i f(t),  b_i = phi_i^T J^T e F0,
+Riveting (at a fixed pose q): M d'' + C d' + K d = -J^T e F(t) (the force on the arm is the
+gun's recoil), C modal with ratio zeta. In mass-normalised modal coordinates every mode is a
+unit-mass damped oscillator
+    eta_i'' + 2 zeta w_i eta_i' + w_i^2 eta_i = b_i f(t),  b_i = -phi_i^T J^T e F0,
 driven by the unit half-sine train f(t). Each blow adds the same single-pulse response and
 between blows the oscillators ring freely, so the state before every blow follows from a
 short recursion and the response at any time is closed form. Peaks are found on a grid fine
 against the highest mode and then refined by Newton's method on the exact derivatives, so
 they are exact to rounding (checked against RK45 in the tests and bench/response.py).
 
-Motion (MODEL.md): M d'' + C d' + K d = -M qdd(t) about the target pose; `motion_response`
-integrates it exactly for a piecewise-linear qdd (what a jerk-limited move is).
+Motion (MODEL.md): M d'' + C d' + K d = -M qdd(t); `motion_response` integrates it exactly
+with the modes frozen at one pose, for a piecewise-linear qdd (what a jerk-limited move is);
+`dynamics.propagation` follows the modes along q(t) (the model of record).
 """
 
 from __future__ import annotations
@@ -50,7 +52,8 @@ class ImpactResponse:
 def _outputs(robot: RobotModel, q, modes: Modes, direction, force_n: float) -> np.ndarray:
     """Output matrices mapping modal coordinates to (delta_1..3, tip x, y, z): (n, 6, 3)."""
     jac = jacobian(robot, q)
-    b = np.einsum("nji,nj->ni", jac @ modes.shapes, direction) * force_n  # phi_i^T J^T e F0
+    # the force on the arm's tool point is the gun's recoil -e F (MODEL.md, "The gun")
+    b = -np.einsum("nji,nj->ni", jac @ modes.shapes, direction) * force_n  # -phi_i^T J^T e F0
     y_joint = modes.shapes * b[:, None, :]
     return np.concatenate([y_joint, jac @ y_joint], axis=1)
 

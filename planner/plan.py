@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -30,7 +30,7 @@ from dynamics.kinematics import jacobian
 from dynamics.response import (
     free_vibration,
     impact_end_state,
-    residual_from_state,
+    impact_response,
     target_modes_batch,
 )
 from dynamics.rigid_body import gravity, inverse_dynamics
@@ -48,6 +48,8 @@ from planner.validate import validate_trajectory
 logger = logging.getLogger(__name__)
 
 PARALLEL_MIN_LEGS = 48  # below this the pool's start-up costs more than it saves
+REPLAN_ROUNDS = 2  # re-plans of the legs whose true departure state makes them wait longer
+REPLAN_ABOVE_S = 0.01  # [s] ... by more than this
 VALIDATION_STEP_S = 1e-2  # plus every breakpoint; each move passed it at 0.5 ms already
 
 Progress = Callable[[float], None]
@@ -224,27 +226,52 @@ def plan(
 
     t0 = time.perf_counter()
     gun = pattern.gun
+    seq = riveted_verdicts(robot, seq, configs, gun)
     move_opts = MoveOptions(
         zeta=gun.damping_ratio,
         settle_tolerance_m=opts.settle_tolerance_m,
         vibration_weight_s=opts.vibration_weight,
     )
     path = [start_q] + configs + ([start_q] if opts.return_to_start else [])
+    # hole k's departure state follows from its pose, gun and arrival state: every leg is
+    # first planned from the ringing its hole's blows leave after an arrival at rest, so the
+    # legs stay parallel; `_settle_chain` then carries the true states and re-plans the legs
+    # whose true arrival is above the tolerance
+    ringing = blow_ringing(robot, seq, configs, gun)
+    starts = [np.zeros(6)] + (list(ringing) if opts.cancel_ringing else
+                              [np.zeros(6)] * len(ringing))
     requests = [
-        MoveRequest(robot, a, b, request.limits, move_opts)
-        for a, b in zip(path[:-1], path[1:], strict=True)
+        MoveRequest(robot, a, b, request.limits, move_opts, current_state=x0)
+        for a, b, x0 in zip(path[:-1], path[1:], starts, strict=False)
     ]
     try:
         moves = _moves(requests, opts.timing, deadline, progress)
+        targets = target_modes_batch(robot, np.array([m.request.target_q for m in moves]))
+        chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
+        replanned = 0
+        for _ in range(REPLAN_ROUNDS if opts.cancel_ringing and opts.timing == "ocp" else 0):
+            # legs whose true departure state makes the arm wait longer than planned
+            late = [k for k, a in enumerate(chain.arrivals[: len(seq)])
+                    if chain.settle_s[k] > moves[k].settle_time(opts.settle_tolerance_m)
+                    + REPLAN_ABOVE_S]
+            if not late or time.monotonic() > deadline:
+                break
+            again = _moves([replace_state(moves[k].request, chain.departures[k]) for k in late],
+                           opts.timing, deadline, lambda _f: None)
+            for k, m in zip(late, again, strict=True):
+                moves[k] = m
+            replanned += len(late)
+            chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
     except InfeasibleMotionError as exc:
         raise InfeasibleMotionError(
             f"a move cannot hold the limits: {exc.message}",
             exc.details + [{"legs": len(requests), "holes": [v.id for v in seq]}],
         ) from exc
     stages["moves"] = time.perf_counter() - t0
+    stages["legs_replanned"] = replanned
 
     t0 = time.perf_counter()
-    segments, holes = _timeline(robot, seq, configs, moves, gun, opts.settle_tolerance_m)
+    segments, holes = _timeline(seq, configs, moves, targets, chain, gun)
     traj = PlanTrajectory(robot=robot, segments=tuple(segments), zeta=gun.damping_ratio)
     stages["dwell"] = time.perf_counter() - t0
 
@@ -284,53 +311,115 @@ def plan(
     )
 
 
-def _timeline(robot, seq, configs, moves, gun, tolerance):
-    """Segments on one clock, carrying the joints' deflection state from segment to segment."""
+def blow_ringing(robot, seq, configs, gun) -> np.ndarray:
+    """The state (d, d') each hole's blow train leaves at its end, from rest: (n, 6)."""
+    if not seq:
+        return np.zeros((0, 6))
+    d, dd = impact_end_state(robot, np.array(configs), gun,
+                             np.array([v.push_direction for v in seq]))
+    return np.hstack([d, dd])
+
+
+def replace_state(request: MoveRequest, state) -> MoveRequest:
+    """The same move from another departure state (6,)."""
+    return MoveRequest(request.robot, request.current_q, request.target_q, request.limits,
+                       request.options, current_state=state)
+
+
+@dataclass(frozen=True)
+class SettleChain:
+    """The vibration carried over a plan under the model of record.
+
+    departures : per leg, the state (6,) it truly starts in; arrivals : per leg, its Arrival
+    from that state; settle_s : per hole, the wait before the first blow [s]
+    """
+
+    departures: list
+    arrivals: list
+    settle_s: list
+
+
+def _settle_chain(moves, targets, ringing, gun, tolerance) -> SettleChain:
+    """Carry (d, d') leg to leg: each move's arrival from the state it truly starts in (its
+    planned arrival mapped through its transition), the wait until the envelope is below the
+    tolerance, the dwell's free decay plus the blows' ringing."""
     zeta = gun.damping_ratio
-    segments, holes = [], []
-    clock = 0.0
-    delta, delta_dot = np.zeros(3), np.zeros(3)
-    targets = target_modes_batch(robot, np.array([m.request.target_q for m in moves]))
-    ends = impact_end_state(robot, np.array(configs), gun,
-                            np.array([v.push_direction for v in seq]))
+    x = np.zeros(6)
+    departures, arrivals, settles = [], [], []
     for k, move in enumerate(moves):
         tm = targets[k]
-        segments.append(MoveSegment(t0=clock, move=move, target=tm))
-        # arrival state: the move's own response plus the carried state ringing freely
-        sigma, wd = zeta * tm.omega, tm.omega * math.sqrt(1 - zeta**2)
-        eta0, etad0 = tm.participation @ delta, tm.participation @ delta_dot
-        fx, fv = free_vibration(eta0, etad0, tm.omega, sigma, wd, move.duration)
-        arrival = residual_from_state(tm, zeta, move.residual.eta + fx, move.residual.eta_dot + fv)
-        clock += move.duration
-        if k >= len(seq):  # the way back to the start
+        arrival = move.residual.from_departure(tm, move.request.current_state, x)
+        departures.append(x)
+        arrivals.append(arrival)
+        if k >= len(ringing):  # the way back to the start
             break
         settle = arrival.settle_time(tolerance)
         if not math.isfinite(settle):
             raise InfeasibleMotionError(
-                f"the arm never settles at hole {seq[k].id!r} with zero damping",
-                [{"id": seq[k].id, "residual_tip_m": arrival.tip_amplitude}],
+                f"the arm never settles at hole {k} with zero damping",
+                [{"hole": k, "residual_tip_m": arrival.tip_amplitude}],
             )
-        e = seq[k].push_direction
-        dwell = DwellSegment(
-            t0=clock, hole=k, q=np.asarray(configs[k]), e=e, gun=gun, settle_s=settle, target=tm
-        )
+        settles.append(settle)
+        sigma, wd = zeta * tm.omega, tm.omega * math.sqrt(1 - zeta**2)
+        ex, ev = free_vibration(arrival.eta, arrival.eta_dot, tm.omega, sigma, wd,
+                                settle + gun.duration_s)
+        x = np.r_[tm.shapes @ ex, tm.shapes @ ev] + ringing[k]
+    return SettleChain(departures, arrivals, settles)
+
+
+def _timeline(seq, configs, moves, targets, chain: SettleChain, gun):
+    """Segments on one clock, with the carried states of `chain`."""
+    segments, holes = [], []
+    clock = 0.0
+    for k, move in enumerate(moves):
+        tm = targets[k]
+        segments.append(MoveSegment(t0=clock, move=move, target=tm,
+                                    departure_state=chain.departures[k]))
+        clock += move.duration
+        if k >= len(seq):
+            break
+        dwell = DwellSegment(t0=clock, hole=k, q=np.asarray(configs[k]),
+                             e=seq[k].push_direction, gun=gun, settle_s=chain.settle_s[k],
+                             target=tm)
         segments.append(dwell)
-        # the state when the dwell ends: the arrival state decayed, plus the rivet's ringing
-        ex, ev = free_vibration(arrival.eta, arrival.eta_dot, tm.omega, sigma, wd, dwell.duration)
-        delta, delta_dot = ex @ tm.shapes.T + ends[0][k], ev @ tm.shapes.T + ends[1][k]
         holes.append(
             PlannedHole(
-                verdict=replace(seq[k]),
+                verdict=seq[k],
                 arrival_s=clock,
                 fire_s=dwell.fire_s,
                 departure_s=clock + dwell.duration,
-                residual_tip_m=arrival.tip_amplitude,
+                residual_tip_m=chain.arrivals[k].tip_amplitude,
                 move_backend=move.backend,
                 move_status=move.status,
             )
         )
         clock += dwell.duration
     return segments, holes
+
+
+def riveted_verdicts(robot, seq, configs, gun) -> list:
+    """The verdicts with the branch, q and figures of the configuration the ordering chose
+    (the pose the trajectory rivets at), which may be another near-equal branch."""
+    out = list(seq)
+    moved = [k for k, (v, q) in enumerate(zip(seq, configs, strict=True))
+             if not np.array_equal(v.q, q)]
+    if not moved:
+        return out
+    resp = impact_response(robot, np.array([configs[k] for k in moved]), gun,
+                           np.array([seq[k].push_direction for k in moved]))
+    for i, k in enumerate(moved):
+        v = seq[k]
+        branch = next((b for b, q in v.alternatives if np.array_equal(q, configs[k])), None)
+        if branch is None:
+            raise InfeasibleMotionError(
+                f"hole {v.id!r}: the ordering chose a configuration no branch has",
+                [{"id": v.id, "q": np.asarray(configs[k]).tolist()}],
+            )
+        out[k] = replace(v, branch=branch, q=np.asarray(configs[k]).copy(),
+                         peak_deflection_rad=resp.peak_deflection[i].copy(),
+                         peak_tip_deflection_m=float(resp.peak_tip_deflection[i]),
+                         natural_frequencies_hz=resp.natural_frequencies_hz[i].copy())
+    return out
 
 
 def _max_torques(robot, moves, holes, gun):

@@ -41,6 +41,9 @@ class PlanOptions:
     wait : bool -- answer when done (True) or at once with a running plan (the service)
     return_to_start : bool -- end the plan back at the start pose
     settle_tolerance_m : float, [m] -- residual tip amplitude at which the gun fires
+    cancel_ringing : bool -- each move starts from the ringing the last rivet left and (OCP)
+        cancels it on the way; False plans every move from rest (the first round's OCP: the
+        ringing is then waited out), for comparison
     """
 
     ordering: str = "optimize"
@@ -52,6 +55,7 @@ class PlanOptions:
     wait: bool = True
     return_to_start: bool = False
     settle_tolerance_m: float = SETTLE_TOLERANCE_M
+    cancel_ringing: bool = True
 
     def __post_init__(self):
         if self.ordering not in ORDERINGS:

@@ -7,8 +7,8 @@ tolerance and the gun's blow train runs. Channels:
   q, qd, qdd [rad, rad/s, rad/s^2]; tau_rigid = M qdd + H + G, tau_gravity = G,
   tau_impact = J^T e F(t) (zero while moving), tau_total = tau_rigid + tau_impact [N m];
   deflection [rad]: the flexible joints' lag, carried continuously from segment to segment --
-  the motion-induced response while moving (modes at the move's target, MODEL.md), the impact
-  response plus the decaying residual while riveting.
+  while moving, the model of record (modes following q(t), `dynamics.propagation`) from the
+  state the move starts in; while riveting, the impact response plus the decaying residual.
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ import numpy as np
 
 from dynamics.impact import Gun
 from dynamics.kinematics import jacobian
+from dynamics.propagation import motion_vibration
 from dynamics.response import (
     TargetModes,
     free_vibration,
     impact_deflection_at,
     impact_end_state,
-    motion_modal_history,
     target_modes,
 )
 from dynamics.rigid_body import gravity, inverse_dynamics
@@ -78,11 +78,15 @@ class Trajectory:
 
 @dataclass(frozen=True, eq=False)
 class MoveSegment:
-    """A move from rest to rest; `move` has .duration [s] and .evaluate(t) -> q, qd, qdd, jerk."""
+    """A move from rest to rest; `move` has .duration [s], .knots [s] and .evaluate(t) -> q, qd,
+    qdd, jerk. departure_state : (6,) [rad, rad/s] -- (d, d') the move truly starts in (what
+    the plan carried here; the deflection channel starts from the state the previous segment
+    ends in, which is the same)."""
 
     t0: float
     move: object
     target: TargetModes
+    departure_state: np.ndarray | None = None
 
     @property
     def duration(self) -> float:
@@ -257,19 +261,12 @@ class PlanTrajectory:
             tm = seg.target
             sigma, wd = self.zeta * tm.omega, tm.omega * math.sqrt(1 - self.zeta**2)
             if isinstance(seg, MoveSegment):
-                grid = np.unique(np.r_[0.0, tt, seg.duration])
-                mq, mqd, mqdd, _ = seg.move.evaluate(grid)
-                knots = getattr(seg.move, "knots", None)
-                fine = grid if knots is None else np.unique(np.r_[grid, np.asarray(knots)])
-                _, _, fqdd, _ = seg.move.evaluate(fine)
-                eta, etad = motion_modal_history(tm, self.zeta, fine, fqdd)
-                fx, fv = free_vibration(eta0, etad0, tm.omega, sigma, wd, fine[:, None])
-                eta, etad = eta + fx, etad + fv
-                pos = np.searchsorted(fine, tt)
-                at = np.searchsorted(grid, tt)
-                q[sel], qd[sel], qdd[sel] = mq[at], mqd[at], mqdd[at]
-                defl[sel] = eta[pos] @ tm.shapes.T
-                state_d, state_dd = _modal_to_joint(tm, eta[-1], etad[-1])
+                q[sel], qd[sel], qdd[sel], _ = seg.move.evaluate(tt)
+                # the model of record: modes following q(t) (dynamics.propagation)
+                vib = motion_vibration(self.robot, self.zeta, seg.move,
+                                       np.r_[state_d, state_dd])
+                defl[sel] = vib.at(tt)[:, :3]
+                state_d, state_dd = vib.final[:3], vib.final[3:]
             else:
                 q[sel] = seg.q
                 phase[sel] = "rivet"

@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from dynamics.modal import generalized_modes
-from dynamics.response import MotionResponse, TargetModes, motion_response
+from dynamics.propagation import motion_vibration
+from dynamics.response import MotionResponse, TargetModes, residual_from_state
 from dynamics.rigid_body import casadi_dynamics
 from dynamics.robot import RobotModel
 from planner.motion.request import MoveRequest
@@ -216,10 +217,40 @@ def fast_target_modes(robot: RobotModel, q_target) -> TargetModes:
     return TargetModes(modes.omega, modes.shapes, mass, dyn.jacobian(q).full())
 
 
+@dataclass(frozen=True)
+class Arrival(MotionResponse):
+    """The vibration a move arrives with under the model of record (modes following q(t),
+    `dynamics.propagation`), from the request's departure state; the MotionResponse fields
+    are in the target's modes.
+
+    state : ndarray, shape (6,), [rad, rad/s] -- (d, d') at arrival
+    transition : ndarray, shape (6, 6) -- the arrival's dependence on the departure state:
+        from another departure state x0', the arrival is state + transition @ (x0' - x0)
+    """
+
+    state: np.ndarray
+    transition: np.ndarray
+
+    def from_departure(self, tm: TargetModes, x0_planned, x0_true) -> Arrival:
+        """The arrival had the move started in x0_true (6,) instead of x0_planned (6,)."""
+        state = self.state + self.transition @ (np.asarray(x0_true) - np.asarray(x0_planned))
+        return arrival_from_state(tm, self.zeta, state, self.transition)
+
+
+def arrival_from_state(tm: TargetModes, zeta: float, state, transition) -> Arrival:
+    """Arrival from (d, d') (6,) at the target whose modes are tm."""
+    state = np.asarray(state, dtype=float)
+    p = tm.participation
+    res = residual_from_state(tm, zeta, p @ state[:3], p @ state[3:])
+    return Arrival(**res.__dict__, state=state, transition=np.asarray(transition))
+
+
 def residual_of(request: MoveRequest, profile: Profile, tm: TargetModes | None = None,
-                ) -> MotionResponse:
-    """Exact motion-induced residual vibration of `profile` at arrival (modes at the target;
-    `tm` if the caller has them already): `motion_response` on the knots, where the
-    acceleration is piecewise linear."""
+                ) -> Arrival:
+    """The vibration of `profile` at arrival, from the request's departure state, under the
+    model of record (piecewise-frozen modes along q(t)); the envelope in the target's modes
+    (`tm` if the caller has them already)."""
     tm = tm or fast_target_modes(request.robot, request.target_q)
-    return motion_response(tm, request.options.zeta, profile.knots, profile.qdd)
+    vib = motion_vibration(request.robot, request.options.zeta, profile,
+                           request.current_state)
+    return arrival_from_state(tm, request.options.zeta, vib.final, vib.transition)

@@ -13,7 +13,8 @@ rest at both ends), and everything else follows in closed form from the hat func
     arrival             : sum_m a~_m = 0 (at rest), h~^2 sum_m (N - m) a~_m = d~ (on target).
 
 Decision vector w = [T~, a~ ((N-1) x 3, row-major), Z (Re z_i, Im z_i of the three modes at
-arrival, over z_ref), s (the residual bound's slack)] and, in the exact-torque variant, the
+arrival, over z_ref), s (the residual bound's slack), tau~ (the wait after arrival before the
+first blow, over T_ref)] and, in the exact-torque variant, the
 lifted knot states x = (q~_k, qd~_k), k = 1 .. N-1 ((N-1) x 6), which keep the torque rows
 sparse. Constraints g, in this order (`OcpLayout`):
 
@@ -22,8 +23,10 @@ sparse. Constraints g, in this order (`OcpLayout`):
    non-convex Hessian and crawl on a few torque-limited moves);
 2. arrival at rest on the target (6);
 3. modal state at arrival: Z - z(a~, T~) / z_ref = 0 (6), z below;
-4. residual tip amplitude at arrival, sum_i c_i sqrt(|z_i|^2 / w_di^2 + eps_i^2) / tol - s
-   <= fraction (1): |z_i| / w_di is the amplitude of mode i, c_i = |J phi_i|; eps_i smooths
+4. residual tip amplitude at the first blow, sum_i c_i e^{-sigma_i tau} sqrt(|z_i|^2 / w_di^2
+   + eps_i^2) / tol - s <= fraction (1) (a mode the move cannot cancel, e.g. the top mode
+   against the jerk limit, is waited out: the OCP minimises the time to fire, T + tau):
+   |z_i| / w_di is the amplitude of mode i, c_i = |J phi_i|; eps_i smooths
    the root; s >= 0 is a slack priced in the objective (an exact penalty: s = 0 whenever the
    bound can be met at a price below w_slack), so the NLP is always feasible;
 5. (exact torque) the lifted knot states: qd~_k = qd~_{k-1} + h~ (a~_{k-1} + a~_k) / 2 and
@@ -44,7 +47,8 @@ sparse. Constraints g, in this order (`OcpLayout`):
      torque rows' curvature (their Jacobian is exact) unless asked for the exact one: the
      torque Hessian was three quarters of the solve time and the iterations hardly change.
 Acceleration limits are bounds on a~ (exact: acceleration is piecewise linear).
-Objective: T~ + (w_vib / T_ref) E / E_tol + w_jerk int (j / j_max)^2 dt~ + (w_slack / T_ref) s.
+Objective: T~ + tau~ + (w_vib / T_ref) E / E_tol + w_jerk int (j / j_max)^2 dt~ + (w_slack /
+T_ref) s, E the modal energy at the first blow.
 
 Residual vibration (MODEL.md): eta_i'' + 2 zeta w_i eta_i' + w_i^2 eta_i = f_i(t) with
 f = -Phi^T M qdd(t). With lambda = -sigma + i w_d the complex state z' = lambda z + f (eta =
@@ -52,7 +56,10 @@ Im z / w_d, eta' = Im(lambda z) / w_d) propagates exactly over an interval with 
 forcing: z_{k+1} = E z_k + alpha f_k + beta f_{k+1}, E = e^{lambda h}, alpha = h (phi1 - phi2),
 beta = h phi2, phi1(x) = (e^x - 1) / x, phi2(x) = (e^x - 1 - x) / x^2 at x = lambda h (series
 for small |x|): the first-order-hold closed form of `dynamics.response.motion_response`.
-From rest, z_N = sum_m f_m E^{N-1-m} (alpha + beta E).
+From the departure state z_0 (the ringing the move starts in, parameter z_init),
+z_N = e^{lambda T} z_0 + sum_m f_m E^{N-1-m} (alpha + beta E) + d, where d (z_offset) corrects
+this target-frozen model to the model of record (modes following q(t)): the backend sets it
+from the exact propagation of its last answer and solves again (`ocp_problem`).
 """
 
 from __future__ import annotations
@@ -90,6 +97,8 @@ PARAMS = (
     ("w_vib", 1),  # vibration weight / T_ref
     ("w_jerk", 1),  # jerk weight (relative to the move time)
     ("w_slack", 1),  # price of the residual bound's slack / T_ref
+    ("z_init", 6),  # departure modal state (Re, Im of z_i) in the target's modes / z_ref
+    ("z_offset", 6),  # model correction of the arrival state (Re, Im) / z_ref
 )
 
 
@@ -114,6 +123,7 @@ class OcpLayout:
     a: slice
     z: slice
     slack: slice
+    wait: slice
     x: slice
     g_jerk: slice
     g_end: slice
@@ -136,10 +146,10 @@ def _slices(sizes) -> list[slice]:
 def layout(n: int, velocity: bool, torque: bool, linear: bool = False) -> OcpLayout:
     lifted = torque and not linear
     n_a, n_x = 3 * (n - 1), (6 * (n - 1) if lifted else 0)
-    _, a, z, slack, x = _slices([1, n_a, 6, 1, n_x])
+    _, a, z, slack, wait, x = _slices([1, n_a, 6, 1, 1, n_x])
     n_vel = 0 if not velocity else (3 if lifted else 6) * (n - 1)
     groups = _slices([6 * n, 6, 6, 1, n_x, n_vel, 3 * (2 * n - 1) if torque else 0])
-    return OcpLayout(n, 8 + n_a + n_x, groups[-1].stop, a, z, slack, x, *groups)
+    return OcpLayout(n, 9 + n_a + n_x, groups[-1].stop, a, z, slack, wait, x, *groups)
 
 
 @dataclass
@@ -263,15 +273,24 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
                  alpha[0] * ep[1] + alpha[1] * ep[0] + beta[0] * e1[1] + beta[1] * e1[0])
             zr += c[0] * forces[m][i]
             zi += c[1] * forces[m][i]
+        # the ringing carried in: z_init rings freely for the move's time, e^{lambda T}
+        t_phys = t_s * ps["t_ref"]
+        ring = (ca.exp(-sigma[i] * t_phys) * ca.cos(wd[i] * t_phys),
+                ca.exp(-sigma[i] * t_phys) * ca.sin(wd[i] * t_phys))
+        z0 = (ps["z_init"][2 * i], ps["z_init"][2 * i + 1])
+        zr += ring[0] * z0[0] - ring[1] * z0[1] + ps["z_offset"][2 * i]
+        zi += ring[0] * z0[1] + ring[1] * z0[0] + ps["z_offset"][2 * i + 1]
         zw_r, zw_i = w[lay.z.start + 2 * i], w[lay.z.start + 2 * i + 1]
         z_rows += [zw_r - zr, zw_i - zi]
         zr_phys, zi_phys = zw_r * z_ref, zw_i * z_ref
-        tip += ps["mode_tip"][i] * ca.sqrt(
+        # at the first blow, the wait after arrival later: each mode decays by e^{-sigma tau}
+        decay = ca.exp(-sigma[i] * w[lay.wait.start] * ps["t_ref"])
+        tip += ps["mode_tip"][i] * decay * ca.sqrt(
             (zr_phys**2 + zi_phys**2) / wd[i] ** 2 + ps["eps"][i] ** 2
         )
         eta = zi_phys / wd[i]
         eta_d = (-sigma[i] * zi_phys + wd[i] * zr_phys) / wd[i]
-        energy += 0.5 * (eta_d**2 + omega[i] ** 2 * eta**2)
+        energy += 0.5 * decay**2 * (eta_d**2 + omega[i] ** 2 * eta**2)
     g_modal = ca.vertcat(*z_rows)
     slack = w[lay.slack.start]
     g_res = tip / ps["tol"] - slack
@@ -326,6 +345,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
     jerk_sq = sum(ca.sumsqr(jerk[k] / kappa) for k in range(n)) * h  # int (j/j_max)^2 dt~
     objective = (
         t_s
+        + w[lay.wait.start]
         + ps["w_vib"] * energy / ps["e_tol"]
         + ps["w_jerk"] * jerk_sq
         + ps["w_slack"] * slack
@@ -336,7 +356,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
         "ipopt.sb": "yes",
         "ipopt.tol": 1e-5,
         "ipopt.constr_viol_tol": 1e-6,  # the arrival is made exact afterwards (projection)
-        "ipopt.max_iter": 100,
+        "ipopt.max_iter": 250,  # moves that cancel a carried ringing need more than 100
         # the warm start is near the optimum: start the barrier low and decrease it
         # monotonically (the adaptive rule spent half of each solve choosing mu), keep the
         # point as given

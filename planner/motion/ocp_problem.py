@@ -14,12 +14,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from dynamics.errors import InfeasibleMotionError, LimitViolation
-from dynamics.response import motion_response
 from dynamics.rigid_body import casadi_dynamics
 from dynamics.robot import RobotModel
 from planner.motion import ocp_model
 from planner.motion.base import finish, infeasible
-from planner.motion.move import Move, Profile, fast_target_modes
+from planner.motion.move import Move, Profile, fast_target_modes, residual_of
 from planner.motion.request import MoveRequest
 
 if TYPE_CHECKING:
@@ -35,8 +34,14 @@ LINEAR_ROUNDS = 3  # re-linearisations of the torque rows before the exact NLP
 MARGIN_RETRIES = 2  # re-solves with a wider torque margin after a torque violation
 START_SLACK = 1.0  # the warm start may exceed jerk and acceleration limits by this factor
 VELOCITY_NEAR = 0.9  # ruckig's peak |qd| / limit from which the velocity rows start in the NLP
+MODEL_ROUNDS = 3  # re-solves with the NLP's vibration model corrected to the model of record
 _MODELS: dict[tuple, ocp_model.OcpModel] = {}
 _METRICS: dict[int, np.ndarray] = {}
+
+
+def _pairs(z: np.ndarray) -> np.ndarray:
+    """Complex (3,) -> (Re z_0, Im z_0, Re z_1, ...), (6,)."""
+    return np.stack([z.real, z.imag], axis=-1).ravel()
 
 
 def _jerk_metric_inverse(n: int) -> np.ndarray:
@@ -146,13 +151,38 @@ class MoveProblem:
             w_vib=opt.vibration_weight_s / self.t_ref,
             w_jerk=opt.jerk_weight,
             w_slack=SLACK_PRICE_S / self.t_ref,
+            z_init=_pairs(self.departure_z() / self.z_ref),
+            z_offset=np.zeros(6),
         )
+
+    def departure_z(self) -> np.ndarray:
+        """The departure state (d, d') in the target's modes as the NLP's z = eta' + sigma eta
+        + i w_d eta, complex (3,)."""
+        x0 = self.request.current_state
+        p = self.tm.participation
+        eta, eta_d = p @ x0[:3], p @ x0[3:]
+        zeta = self.request.options.zeta
+        wd = self.tm.omega * math.sqrt(1 - zeta**2)
+        return eta_d + zeta * self.tm.omega * eta + 1j * wd * eta
+
+    def offset_z(self) -> np.ndarray:
+        """The model correction d of the arrival state, complex (3,) (physical)."""
+        v = self.params[ocp_model.param_slices()["z_offset"]] * self.z_ref
+        return v[0::2] + 1j * v[1::2]
+
+    def carried_z(self, t_scaled) -> np.ndarray:
+        """What the arrival state holds besides the move's own forcing, for move times T~
+        (K,): the departure state ringing freely for T, plus the correction; (K, 3)."""
+        zeta = self.request.options.zeta
+        lam = self.tm.omega * (-zeta + 1j * math.sqrt(1 - zeta**2))
+        t = np.asarray(t_scaled, dtype=float)[..., None] * self.t_ref
+        return np.exp(lam * t) * self.departure_z() + self.offset_z()
 
     def warm_start_gap(self) -> float | None:
         """Relative objective gap of ruckig's move if it satisfies the residual bound, and that
         gap is below skip_gap; else None (T >= ruckig's time bounds the OCP's objective)."""
         opt = self.request.options
-        res = motion_response(self.tm, opt.zeta, self.warm.knots, self.warm.qdd)
+        res = residual_of(self.request, self.warm, self.tm)
         if res.tip_amplitude > opt.residual_fraction * opt.settle_tolerance_m:
             return None
         jerk_int = float(np.sum(np.diff(self.warm.knots)[:, None]
@@ -169,6 +199,8 @@ class MoveProblem:
         a_max = np.tile(lim.acceleration * self.a_scale * keep, self.n - 1)
         lbx[lay.a], ubx[lay.a] = -a_max, a_max
         lbx[lay.slack] = 0.0
+        lbx[lay.wait], ubx[lay.wait] = 0.0, (self.t_max / self.t_ref
+                                             if self.request.options.zeta > 0 else 0.0)
         lbg, ubg = np.zeros(lay.n_g), np.zeros(lay.n_g)
         # rows per interval: (d - kappa h, d + kappa h) for the three joints: <= 0, >= 0
         rows = np.tile(np.concatenate([np.full(3, -np.inf), np.zeros(3)]), self.n)
@@ -210,8 +242,10 @@ class MoveProblem:
             c = coef[:, :, i, None] * force[i][None, None, :]  # (K, n-1, joints)
             cmat[:, 6 + 2 * i] = c.real
             cmat[:, 7 + 2 * i] = c.imag
-        rhs = np.zeros(12)
-        rhs[1:6:2] = self.delta_scaled
+        rhs = np.zeros((k, 12))
+        rhs[:, 1:6:2] = self.delta_scaled
+        carried = self.carried_z(t_scaled)  # (K, 3): the move's forcing must cancel it
+        rhs[:, 6::2], rhs[:, 7::2] = -carried.real, -carried.imag
         return cmat.reshape(k, 12, 3 * (n - 1)), rhs
 
     def _ruckig_on_grid(self) -> np.ndarray:
@@ -276,11 +310,15 @@ class MoveProblem:
         """w for T~ and a~ (N - 1, 3): the arrival modal state and, if lifted, the knot
         states follow."""
         z = self._arrival_z(t_scaled, a) / self.z_ref
-        amp = np.abs(z * self.z_ref) / (self.tm.omega * math.sqrt(1 - self.request.options.zeta**2))
-        over = float(self.tm.mode_tip @ amp) / self.request.options.settle_tolerance_m
-        frac = self.request.options.residual_fraction
+        opt = self.request.options
+        amp = np.abs(z * self.z_ref) / (self.tm.omega * math.sqrt(1 - opt.zeta**2))
+        frac = opt.residual_fraction
+        wait = self._wait(amp, frac * opt.settle_tolerance_m) if math.isfinite(frac) else 0.0
+        decay = np.exp(-opt.zeta * self.tm.omega * wait * self.t_ref)
+        over = float(self.tm.mode_tip @ (amp * decay)) / opt.settle_tolerance_m
         slack = max(0.0, over - frac) if math.isfinite(frac) else 0.0
-        parts = [[t_scaled], a.ravel(), np.stack([z.real, z.imag], -1).ravel(), [slack]]
+        parts = [[t_scaled], a.ravel(), np.stack([z.real, z.imag], -1).ravel(), [slack],
+                 [wait]]
         if lay.lifted:
             h = t_scaled / self.n
             full = np.vstack([np.zeros(3), a])
@@ -290,11 +328,21 @@ class MoveProblem:
             parts.append(np.hstack([pos, vel]).ravel())
         return np.concatenate(parts)
 
+    def _wait(self, amp: np.ndarray, bound_m: float) -> float:
+        """tau~: the (scaled) wait until modal amplitudes amp (3,) decay below bound_m [m] at
+        the tip, capped at the NLP's bound on tau~."""
+        sigma = self.request.options.zeta * self.tm.omega
+        top = self.t_max / self.t_ref if self.request.options.zeta > 0 else 0.0
+        grid = np.linspace(0.0, top, 65)
+        env = (self.tm.mode_tip * amp * np.exp(-np.outer(grid * self.t_ref, sigma))).sum(1)
+        ok = np.flatnonzero(env <= bound_m)
+        return float(grid[ok[0]]) if ok.size else top
+
     def _arrival_z(self, t_scaled: float, a: np.ndarray) -> np.ndarray:
         c = ocp_model.arrival_coefficients(self.tm.omega, self.request.options.zeta,
                                            t_scaled / self.n * self.t_ref, self.n)
         f = -(a / self.a_scale) @ self.tm.participation.T  # (n-1, modes)
-        return (c * f).sum(axis=0)
+        return (c * f).sum(axis=0) + self.carried_z(t_scaled)
 
     # -- solving ------------------------------------------------------------------------------
     def solve(self, torque: str, w0: np.ndarray | None = None, t_min: float = 1.0,
@@ -345,6 +393,7 @@ class MoveProblem:
             "residual_tip_nlp_m": tip_nlp,
             "residual_energy_nlp_j": energy_nlp,
             "residual_slack": float(w[lay.slack][0]),
+            "wait_nlp_s": float(w[lay.wait][0]) * self.t_ref,
         }
         return profile, info, w
 
@@ -353,21 +402,56 @@ class MoveProblem:
         """One solve and its validation -> (Move or None, profile, info, w, LimitViolation or
         None). A velocity violation while the NLP has no velocity rows adds them and solves
         again, from the answer; other violations are returned for the caller's stage logic."""
+        rounds = 0
         while True:
             profile, info, w = self.solve(torque, w0, t_min, lin)
             info.update(extra)
             try:
                 move = finish(self.request, profile, self.backend.name, "optimal", started, info,
                               self.tm)
-                return move, profile, info, w, None
             except LimitViolation as exc:
-                kinds = {v.kind for v in exc.report.violations}
-                if "velocity" in kinds and not self.velocity:
-                    self.velocity = True
-                    extra = {**extra, "velocity_rows_added": True}
+                move, failure = None, exc
+            else:
+                if rounds < MODEL_ROUNDS and self._correct_model(move, w):
+                    rounds += 1  # the exact arrival is off the bound: correct and re-solve
+                    extra = {**extra, "model_rounds": rounds}
                     w0 = w
                     continue
-                return None, profile, info, w, exc
+                return move, profile, info, w, None
+            kinds = {v.kind for v in failure.report.violations}
+            if "velocity" in kinds and not self.velocity:
+                self.velocity = True
+                extra = {**extra, "velocity_rows_added": True}
+                w0 = w
+                continue
+            return None, profile, info, w, failure
+
+    def _correct_model(self, move: Move, w: np.ndarray) -> bool:
+        """If the move's exact arrival (model of record) breaks the residual bound, move the
+        NLP's model correction by the difference between that arrival and the NLP's model of
+        the emitted move; -> whether it did (then the caller solves again)."""
+        opt = self.request.options
+        bound = opt.residual_fraction * opt.settle_tolerance_m
+        wait = move.info.get("wait_nlp_s", 0.0)
+        if not math.isfinite(bound) or move.residual.envelope(wait) <= bound * (1 + 1e-6):
+            return False
+        tip_nlp = move.info.get("residual_tip_nlp_m", 0.0)
+        if tip_nlp > bound * (1 + SMOOTHING):
+            return False  # the NLP could not meet the bound in its own model: no correction helps
+        prof = move.profile
+        t_scaled = prof.duration / self.t_ref
+        a = prof.qdd[1:-1] * self.a_scale
+        if a.shape != (self.n - 1, 3):
+            return False
+        model = self._arrival_z(t_scaled, a)
+        x = move.residual.state
+        p = self.tm.participation
+        eta, eta_d = p @ x[:3], p @ x[3:]
+        wd = self.tm.omega * math.sqrt(1 - opt.zeta**2)
+        exact = eta_d + opt.zeta * self.tm.omega * eta + 1j * wd * eta
+        sl = ocp_model.param_slices()["z_offset"]
+        self.params[sl] += _pairs(exact - model) / self.z_ref
+        return True
 
     def solve_lazy_torque(self, started: float) -> Move:
         """Torque and joint range, lazily (each stage only when the validator asks for it):

@@ -74,10 +74,14 @@ def _json_float(value: float) -> float | str:
 
 
 def _pose(values, name: str) -> np.ndarray:
+    return _vector(values, name, N_DOF)
+
+
+def _vector(values, name: str, size: int) -> np.ndarray:
     arr = np.array(values, dtype=float)
-    if arr.shape != (N_DOF,):
+    if arr.shape != (size,):
         raise InvalidParameterError(
-            f"{name} must have shape ({N_DOF},), got {arr.shape}", [{"field": name}]
+            f"{name} must have shape ({size},), got {arr.shape}", [{"field": name}]
         )
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
@@ -98,6 +102,9 @@ class MoveRequest:
     current_q, target_q : ndarray, shape (3,), [rad] -- inside the robot's joint range
     limits : Limits -- default `robot.limits`
     options : MoveOptions
+    current_state : ndarray, shape (6,), [rad, rad/s] -- the joints' deflection and its rate
+        (d, d') at departure: the ringing the arm starts in (default none). The rigid motion
+        is rest to rest; the vibration is carried (MODEL.md).
     """
 
     robot: RobotModel
@@ -105,11 +112,14 @@ class MoveRequest:
     target_q: np.ndarray
     limits: Limits | None = None
     options: MoveOptions = field(default_factory=MoveOptions)
+    current_state: np.ndarray | None = None
 
     def __post_init__(self):
         set_ = object.__setattr__
         set_(self, "current_q", _pose(self.current_q, "current_q"))
         set_(self, "target_q", _pose(self.target_q, "target_q"))
+        state = np.zeros(2 * N_DOF) if self.current_state is None else self.current_state
+        set_(self, "current_state", _vector(state, "current_state", 2 * N_DOF))
         if self.limits is None:
             set_(self, "limits", self.robot.limits)
         if not isinstance(self.limits, Limits):
@@ -142,6 +152,7 @@ class MoveRequest:
             "target_q": self.target_q.tolist(),
             "limits": self.limits.to_dict(),
             "options": self.options.to_dict(),
+            "current_state": self.current_state.tolist(),
         }
 
     def to_json(self) -> str:
@@ -161,6 +172,7 @@ class MoveRequest:
                 target_q=data["target_q"],
                 limits=Limits(**data["limits"]),
                 options=MoveOptions(**options),
+                current_state=data.get("current_state"),
             )
         except (KeyError, TypeError) as exc:
             raise InvalidParameterError(

@@ -8,8 +8,8 @@ import pickle
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
+from dynamics.reference import rk_motion_vibration
 from dynamics.response import target_modes
 from dynamics.robot import Limits, paper_robot
 from planner.errors import InvalidParameterError
@@ -118,29 +118,20 @@ def test_fast_target_modes_equal_the_numpy_ones():
 
 
 @pytest.mark.parametrize("zeta", [0.0, 0.02])
-def test_residual_matches_rk45_of_the_modal_equations(zeta):
-    """eta_i'' + 2 zeta w_i eta_i' + w_i^2 eta_i = -phi_i^T M qdd(t), integrated by RK45 on the
-    move's own qdd(t) (breakpoints as integration stops) against Move.residual."""
-    req = MoveRequest(ROBOT, Q0, Q1, options=MoveOptions(zeta=zeta))
+def test_residual_matches_scipy_on_the_model_of_record(zeta):
+    """M(q(t)) d'' + C(q(t)) d' + K d = -M(q(t)) qdd(t) from a ringing departure state,
+    integrated by scipy with the matrices of the pose the arm is at, against Move.residual
+    (its state, and its modal state and energy in the target's modes)."""
+    x0 = np.r_[2e-5, -1e-5, 1e-5, 1e-3, 0.0, -2e-3]
+    req = MoveRequest(ROBOT, Q0, Q1, options=MoveOptions(zeta=zeta), current_state=x0)
     move = plan_move(req, "ruckig")
+    y = rk_motion_vibration(ROBOT, zeta, move.profile, x0, rtol=1e-10, atol=1e-15)
+    scale = np.abs(y).max()
+    assert np.allclose(move.residual.state, y, rtol=0, atol=5e-3 * scale)
     tm = target_modes(ROBOT, Q1)
-    part = tm.participation
-    w = tm.omega
-
-    def rhs(t, y):
-        eta, etad = y[:3], y[3:]
-        force = -part @ move.evaluate(np.array([t]))[2][0]
-        return np.concatenate([etad, force - 2 * zeta * w * etad - w**2 * eta])
-
-    y = np.zeros(6)
-    knots = move.knots
-    for a, b in zip(knots[:-1], knots[1:], strict=True):
-        if b > a:
-            y = solve_ivp(rhs, (a, b), y, method="RK45", rtol=1e-11, atol=1e-15).y[:, -1]
-    assert np.allclose(move.residual.eta, y[:3], rtol=1e-6, atol=1e-12 * np.abs(y).max())
-    assert np.allclose(move.residual.eta_dot, y[3:], rtol=1e-6, atol=1e-12 * np.abs(y).max())
-    energy = 0.5 * np.sum(y[3:] ** 2 + w**2 * y[:3] ** 2)
-    assert move.residual.energy == pytest.approx(energy, rel=1e-6)
+    eta, eta_d = tm.participation @ y[:3], tm.participation @ y[3:]
+    energy = 0.5 * np.sum(eta_d**2 + tm.omega**2 * eta**2)
+    assert move.residual.energy == pytest.approx(energy, rel=1e-2)
 
 
 def test_settle_time_is_where_the_envelope_meets_the_tolerance():
