@@ -15,6 +15,7 @@ from planner.suitability import UNSUITABLE_ABOVE_M
 
 ORDERINGS = ("optimize", "as_given")
 TIMINGS = ("ocp", "ruckig", "toppra")
+PEER_TIMINGS = ("zvd", "ruckig_jerk")  # the shaped peers: for benchmarks, not in the API
 # [s per E_tol]: the OCP's weight of the residual modal energy (planner.motion.request)
 DEFAULT_VIBRATION_WEIGHT = MoveOptions().vibration_weight_s
 SETTLE_TOLERANCE_M = DEFAULT_TOLERANCE_M  # [m] residual tip amplitude at which the gun fires
@@ -60,7 +61,7 @@ class PlanOptions:
     def __post_init__(self):
         if self.ordering not in ORDERINGS:
             _bad("ordering", self.ordering, f"one of {list(ORDERINGS)}")
-        if self.timing not in TIMINGS:
+        if self.timing not in TIMINGS + PEER_TIMINGS:
             _bad("timing", self.timing, f"one of {list(TIMINGS)}")
         for name in (
             "vibration_weight",

@@ -37,6 +37,8 @@ logger = logging.getLogger(__name__)
 RTOL = 1e-9
 MAX_STEP_S = 1e-3  # [s] uniform sampling step at most
 MIN_SAMPLES = 401
+REFINE_ABOVE = 0.9  # torque peaks above this fraction of the limit are refined between samples
+GOLDEN_STEPS = 64  # 0.618^64 ~ 4e-14 of the two-sample bracket
 KINDS = (
     "velocity",
     "acceleration",
@@ -242,11 +244,47 @@ def validate_trajectory(
     _limit_violations("acceleration", "qdd", t, qdd, limits.acceleration, rtol, out, ratios)
     _limit_violations("jerk", "jerk", t, jerk, limits.jerk, rtol, out, ratios)
     tau = inverse_dynamics(robot, q, qd, qdd)
-    _limit_violations("torque", "tau", t, tau, limits.torque, rtol, out, ratios)
+    t_tau, tau = _refine_torque_peaks(traj, robot, t, tau, limits.torque)
+    _limit_violations("torque", "tau", t_tau, tau, limits.torque, rtol, out, ratios)
     _position_violations(t, q, robot, rtol, out)
     _continuity_violations(traj, limits, rtol, out)
     _endpoint_violations(traj, limits, current_q, target_q, rtol, out)
     return ValidationReport(tuple(out), int(t.size), ratios)
+
+
+def _refine_torque_peaks(traj, robot, t, tau, limit):
+    """Add the exact torque peaks between samples: every local maximum of |tau_j| / limit_j
+    above REFINE_ABOVE is searched (golden section, all at once) between its neighbouring
+    samples, where the torque is smooth, to ~1e-13 of the bracket: the check is then exact
+    between samples up to rounding, not up to the grid. -> (times, torques), sorted."""
+    ratio = np.abs(tau) / np.asarray(limit, dtype=float)
+    if t.size < 3:
+        return t, tau
+    inner = ratio[1:-1]
+    peak = (inner >= ratio[:-2]) & (inner >= ratio[2:]) & (inner > REFINE_ABOVE)
+    ks, js = np.nonzero(peak)
+    if ks.size == 0:
+        return t, tau
+    ks = ks + 1
+    lo, hi = t[ks - 1].copy(), t[ks + 1].copy()
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+
+    def f(x):
+        qq, vv, aa, _ = traj.evaluate(x)
+        return np.abs(inverse_dynamics(robot, qq, vv, aa)[np.arange(x.size), js])
+
+    for _ in range(GOLDEN_STEPS):  # each step keeps the sub-bracket holding the larger value
+        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+        fa, fb = f(a), f(b)
+        left = fa > fb
+        hi = np.where(left, b, hi)
+        lo = np.where(left, lo, a)
+    best = 0.5 * (lo + hi)
+    qq, vv, aa, _ = traj.evaluate(best)
+    extra = inverse_dynamics(robot, qq, vv, aa)
+    t_all = np.concatenate([t, best])
+    order = np.argsort(t_all, kind="stable")
+    return t_all[order], np.concatenate([tau, extra])[order]
 
 
 def _position_violations(t, q, robot, rtol, out):

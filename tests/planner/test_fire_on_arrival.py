@@ -1,0 +1,89 @@
+"""Moves that start in a rivet's ringing, and a plan's poses: what the cell gets."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from dynamics.impact import Gun
+from dynamics.propagation import pose_modes, tip_envelope
+from dynamics.reference import rk_motion_vibration
+from dynamics.response import impact_end_state
+from dynamics.robot import paper_robot
+from planner.motion import MoveRequest, plan_move
+from planner.pattern import read_pattern
+from planner.plan import plan
+from planner.request import PlanOptions, PlanRequest
+
+ROBOT = paper_robot()
+TOL = 5e-5
+
+
+def _ringing_requests(n, seed):
+    """Seeded 20-60 mm hops starting in the ringing a rivet's 20 blows left at the start."""
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        qa = rng.uniform([-1.0, -1.0, 0.6], [1.0, -0.3, 1.6])
+        qb = qa + rng.uniform(-0.06, 0.06, 3)
+        e = rng.normal(size=3)
+        e /= np.linalg.norm(e)
+        d, dd = impact_end_state(ROBOT, qa[None], Gun(direction=e), e)
+        out.append(MoveRequest(ROBOT, qa, qb, current_state=np.r_[d[0], dd[0]]))
+    return out
+
+
+def test_ocp_moves_from_ringing_fire_below_the_tolerance_under_the_model_of_record():
+    """Seeded moves from ringing states: the OCP is ready far sooner than ruckig-and-wait, and
+    at its fire time (arrival + the plan's wait) scipy's integration of the model of record
+    (modes at q(t)) puts the tip envelope below the tolerance."""
+    reqs = _ringing_requests(8, seed=3)
+    ocp_ready, rk_ready = [], []
+    for req in reqs:
+        m = plan_move(req, "ocp")
+        rk = plan_move(req, "ruckig")
+        ocp_ready.append(m.ready_time(TOL))
+        rk_ready.append(rk.ready_time(TOL))
+        x = rk_motion_vibration(ROBOT, req.options.zeta, m.profile, req.current_state,
+                                rtol=1e-9, atol=1e-14)
+        tm = pose_modes(ROBOT, req.target_q)
+        amp0 = float(tip_envelope(tm, req.options.zeta, x)[0])
+        assert amp0 == pytest.approx(m.residual.tip_amplitude, rel=0.02, abs=1e-6)
+        # the envelope sum_i |J phi_i| a_i e^{-sigma_i t} at the move's own fire time
+        assert m.residual.envelope(m.settle_time(TOL)) <= TOL * (1 + 1e-6)
+    assert np.median(ocp_ready) < 0.5 * np.median(rk_ready)
+
+
+@pytest.mark.parametrize("example", ["examples/curved_panel.json", "examples/flat_panel.json"])
+def test_holes_q_and_branch_are_the_pose_riveted_at(example):
+    pattern = read_pattern(example)
+    n = 40
+    pattern = replace(pattern, holes=pattern.holes[:n])
+    res = plan(PlanRequest.for_robot(ROBOT, pattern, options=PlanOptions(timing="ruckig")),
+               ROBOT)
+    _assert_poses_agree(res)
+
+
+def test_holes_q_agree_on_random_patterns():
+    from dynamics.kinematics import fk  # noqa: PLC0415
+
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        q = rng.uniform([-2.5, -1.2, 0.3], [2.5, 0.4, 2.2], size=(12, 3))
+        pts = fk(ROBOT, q)
+        holes = [{"id": f"h{i}", "position": p.tolist()} for i, p in enumerate(pts)]
+        from planner.pattern import pattern_from_dict  # noqa: PLC0415
+
+        pattern = pattern_from_dict({"holes": holes})
+        opts = PlanOptions(timing="ruckig", reject_unsuitable=False)
+        res = plan(PlanRequest.for_robot(ROBOT, pattern, options=opts), ROBOT)
+        _assert_poses_agree(res)
+
+
+def _assert_poses_agree(res):
+    traj = res.trajectory
+    for h in res.holes:
+        q_rivet = traj.evaluate(np.array([0.5 * (h.fire_s + h.departure_s)]))[0][0]
+        np.testing.assert_allclose(h.verdict.q, q_rivet, atol=1e-9)
+        alts = dict(h.verdict.alternatives)
+        np.testing.assert_allclose(alts[h.verdict.branch], q_rivet, atol=1e-9)
