@@ -19,6 +19,13 @@ The moves (robot `paper_robot()`, default limits unless said):
   poses (q2, q3 near 0 or pi, large joint-2 and joint-3 moves);
 - 20 % random pairs with random limits (each limit of each joint scaled by 0.2 to 3).
 
+Every move starts from a random carried state (the ringing a rivet's blow train leaves at its
+start pose, with a random gun direction, scaled by a random factor in [0, 1.5]): the OCP cancels
+it, so its moves are not the rest-to-rest ones of the first round. Every returned move is also
+re-checked on a dense 0.25 ms grid by code independent of the validator (numpy Newton-Euler on
+the samples, limits compared directly): "dense violations" must be 0 too, so the validator's 0
+can fail.
+
 Usage: ``python bench/limits.py [--moves 100000] [--ocp-moves 10000] [--workers 1]
 [--backends ruckig,toppra,ocp] [--seed 7]``. The replayable JSON of the first two failures
 of each kind (and of the first two violations) per backend is printed.
@@ -35,6 +42,9 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from dynamics.errors import RivetplanError
+from dynamics.impact import Gun
+from dynamics.response import impact_end_state
+from dynamics.rigid_body import inverse_dynamics
 from dynamics.robot import Limits, default_limits, paper_robot
 from planner.motion import get_backend
 from planner.motion.request import MoveRequest
@@ -43,8 +53,9 @@ from planner.validate import validate_move
 KINDS = ("velocity", "acceleration", "jerk", "torque")
 
 
-def random_moves(n: int, seed: int) -> list[tuple[str, np.ndarray, np.ndarray, dict | None]]:
-    """n seeded moves (category, current_q, target_q, limits as dict or None for default)."""
+def random_moves(n: int, seed: int) -> list[tuple]:
+    """n seeded moves (category, current_q, target_q, limits as dict or None for default,
+    carried state (6,))."""
     rng = np.random.default_rng(seed)
     robot = paper_robot()
     lo, hi = robot.joint_min, robot.joint_max
@@ -80,7 +91,8 @@ def random_moves(n: int, seed: int) -> list[tuple[str, np.ndarray, np.ndarray, d
         else:
             a, b = _riding(rng, lo, hi)
         out.append((cat, a, np.clip(b, lo, hi), limits))
-    return out
+    states = carried_states(robot, np.array([m[1] for m in out]).reshape(-1, 3), seed)
+    return [m + (x,) for m, x in zip(out, states, strict=True)]
 
 
 def _riding(rng, lo, hi):
@@ -106,9 +118,35 @@ def _riding(rng, lo, hi):
 
 
 def _request(move, robot):
-    _, a, b, limits = move
+    _, a, b, limits, state = move
     lim = Limits(**{k: np.asarray(v) for k, v in limits.items()}) if limits else None
-    return MoveRequest(robot, a, b, lim)
+    return MoveRequest(robot, a, b, lim, current_state=state)
+
+
+def carried_states(robot, starts: np.ndarray, seed: int) -> np.ndarray:
+    """The ringing of a blow train at each start pose (random unit gun direction), scaled by a
+    random factor in [0, 1.5]: (n, 6) [rad, rad/s]."""
+    rng = np.random.default_rng(seed + 1)
+    e = rng.normal(size=starts.shape)
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    d, dd = impact_end_state(robot, starts, Gun(), e)
+    return np.hstack([d, dd]) * rng.uniform(0.0, 1.5, size=(starts.shape[0], 1))
+
+
+DENSE_STEP_S = 2.5e-4  # [s] four times the validator's grid, no breakpoints, no refinement
+
+
+def dense_violations(move, limits: Limits, robot) -> int:
+    """Samples beyond a limit by more than 1e-9 relative on a uniform grid (plus the end),
+    checked here without the validator (0.25 ms grid): velocity, acceleration, jerk, rigid-body torque."""
+    t = np.r_[np.arange(0.0, move.duration, DENSE_STEP_S), move.duration]
+    q, qd, qdd, jerk = move.evaluate(t)
+    tau = inverse_dynamics(robot, q, qd, qdd)
+    bad = 0
+    for x, lim in ((qd, limits.velocity), (qdd, limits.acceleration), (jerk, limits.jerk),
+                   (tau, limits.torque)):
+        bad += int(np.any(np.abs(x) > np.asarray(lim) * (1 + 1e-9)))
+    return bad
 
 
 def run_chunk(args) -> dict:
@@ -117,8 +155,8 @@ def run_chunk(args) -> dict:
     logging.disable(logging.WARNING)
     robot = paper_robot()
     backend = get_backend(backend_name)
-    out = {"n": 0, "violations": 0, "failures": Counter(), "untyped": 0, "status": Counter(),
-           "ratio": {k: 0.0 for k in KINDS}, "examples": []}
+    out = {"n": 0, "violations": 0, "dense_violations": 0, "failures": Counter(), "untyped": 0,
+           "status": Counter(), "ratio": {k: 0.0 for k in KINDS}, "examples": []}
     for move in moves:
         out["n"] += 1
         req = _request(move, robot)
@@ -135,6 +173,7 @@ def run_chunk(args) -> dict:
             continue
         out["status"][planned.status.split(" (")[0].split(";")[0]] += 1
         report = validate_move(planned)
+        out["dense_violations"] += dense_violations(planned, req.limits, robot) > 0
         for k in KINDS:
             out["ratio"][k] = max(out["ratio"][k], report.peak_ratio.get(k, 0.0))
         if not report.ok:
@@ -150,10 +189,10 @@ def _example(out: dict, kind: str, category: str, message: str, req) -> None:
 
 
 def merge(parts: list[dict]) -> dict:
-    tot = {"n": 0, "violations": 0, "failures": Counter(), "untyped": 0, "status": Counter(),
-           "ratio": {k: 0.0 for k in KINDS}, "examples": []}
+    tot = {"n": 0, "violations": 0, "dense_violations": 0, "failures": Counter(), "untyped": 0,
+           "status": Counter(), "ratio": {k: 0.0 for k in KINDS}, "examples": []}
     for p in parts:
-        for k in ("n", "violations", "untyped"):
+        for k in ("n", "violations", "dense_violations", "untyped"):
             tot[k] += p[k]
         tot["failures"].update(p["failures"])
         tot["status"].update(p["status"])
@@ -176,7 +215,8 @@ def bench(backend: str, n: int, seed: int, workers: int, chunk: int = 500) -> No
     wall = time.perf_counter() - t0
     cats = Counter(m[0] for m in moves)
     print(f"{backend}: {tot['n']} moves ({', '.join(f'{k} {v}' for k, v in sorted(cats.items()))})")
-    print(f"{backend}: violations {tot['violations']}, failures {sum(tot['failures'].values())} "
+    print(f"{backend}: violations {tot['violations']} (dense re-check: "
+          f"{tot['dense_violations']}), failures {sum(tot['failures'].values())} "
           f"({dict(tot['failures'])}), untyped failures {tot['untyped']}")
     print(f"{backend}: statuses {dict(tot['status'])}")
     print(f"{backend}: largest value / limit: " +

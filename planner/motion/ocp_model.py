@@ -51,15 +51,16 @@ Objective: T~ + tau~ + (w_vib / T_ref) E / E_tol + w_jerk int (j / j_max)^2 dt~ 
 T_ref) s, E the modal energy at the first blow.
 
 Residual vibration (MODEL.md): eta_i'' + 2 zeta w_i eta_i' + w_i^2 eta_i = f_i(t) with
-f = -Phi^T M qdd(t). With lambda = -sigma + i w_d the complex state z' = lambda z + f (eta =
-Im z / w_d, eta' = Im(lambda z) / w_d) propagates exactly over an interval with piecewise-linear
-forcing: z_{k+1} = E z_k + alpha f_k + beta f_{k+1}, E = e^{lambda h}, alpha = h (phi1 - phi2),
-beta = h phi2, phi1(x) = (e^x - 1) / x, phi2(x) = (e^x - 1 - x) / x^2 at x = lambda h (series
-for small |x|): the first-order-hold closed form of `dynamics.response.motion_response`.
-From the departure state z_0 (the ringing the move starts in, parameter z_init),
-z_N = e^{lambda T} z_0 + sum_m f_m E^{N-1-m} (alpha + beta E) + d, where d (z_offset) corrects
-this target-frozen model to the model of record (modes following q(t)): the backend sets it
-from the exact propagation of its last answer and solves again (`ocp_problem`).
+f = -Phi^T M qdd(t), the modes those of the pose the arm is at: interval k has the modes of a
+reference path at its mid-time (`ocp_modes`: omega_k, P_k = Phi_k^T M_k, and R_k mapping its
+modal coordinates into the next interval's, the target's after the last). With lambda =
+-sigma + i w_d the complex state z' = lambda z + f (eta = Im z / w_d, eta' = Im(lambda z) / w_d)
+propagates exactly over an interval with piecewise-linear forcing: z_{k+1} = E z_k + alpha f_k
++ beta f_{k+1}, E = e^{lambda h}, alpha = h (phi1 - phi2), beta = h phi2, phi1(x) = (e^x - 1) /
+x, phi2(x) = (e^x - 1 - x) / x^2 at x = lambda h (series for small |x|), then crosses into the
+next interval's modes through (eta, eta'). It starts from the departure state z_init (the
+ringing the move starts in); d (z_offset) corrects what is left between this model and the
+exact propagation of the emitted move (`ocp_problem`).
 """
 
 from __future__ import annotations
@@ -77,6 +78,7 @@ from dynamics.robot import RobotModel
 logger = logging.getLogger(__name__)
 
 SERIES_BELOW = 1e-2  # |lambda h| below which phi1, phi2 use their Taylor series
+PIECE_PARAMS = 21  # per interval: omega (3), P row-major (9), R row-major (9) (`ocp_modes`)
 
 # parameter vector layout (name, size)
 PARAMS = (
@@ -97,7 +99,7 @@ PARAMS = (
     ("w_vib", 1),  # vibration weight / T_ref
     ("w_jerk", 1),  # jerk weight (relative to the move time)
     ("w_slack", 1),  # price of the residual bound's slack / T_ref
-    ("z_init", 6),  # departure modal state (Re, Im of z_i) in the target's modes / z_ref
+    ("z_init", 6),  # departure modal state (Re, Im of z_i) in interval 0's modes / z_ref
     ("z_offset", 6),  # model correction of the arrival state (Re, Im) / z_ref
 )
 
@@ -232,7 +234,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
     lay = layout(n, velocity, torque, linear)
     w = ca.SX.sym("w", lay.n_w)
     n_lin = 12 * (2 * n - 1) if linear else 0
-    p = ca.SX.sym("p", N_PARAMS + n_lin)
+    p = ca.SX.sym("p", N_PARAMS + PIECE_PARAMS * n + n_lin)
     ps = {k: p[s] for k, s in param_slices().items()}
     t_s = w[0]
     h = t_s / n
@@ -249,37 +251,42 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
         (h**2 * sum((n - m) * acc[m] for m in range(1, n))).T,
     )
 
-    # modal state at arrival
+    # modal state at arrival: interval by interval with the modes of the pose the arm is at
+    # (`ocp_modes`: omega_k, P_k, R_k per interval), from the departure state z_init
     zeta, omega, z_ref = ps["zeta"], ps["omega"], ps["z_ref"]
     sigma = zeta * omega
     wd = omega * ca.sqrt(1 - zeta**2)
     h_phys = h * ps["t_ref"]
-    part = ca.reshape(ps["participation"], 3, 3).T
     f_scale = ps["scale"] / ps["t_ref"] ** 2 / z_ref
-    forces = [-(part @ acc[m].T) * f_scale for m in range(n + 1)]
+    pieces = ca.reshape(p[N_PARAMS : N_PARAMS + PIECE_PARAMS * n], PIECE_PARAMS, n)
+    zs = [(ps["z_init"][2 * i], ps["z_init"][2 * i + 1]) for i in range(3)]
+    root = ca.sqrt(1 - zeta**2)
+    for k in range(n):
+        om_k = pieces[0:3, k]
+        part_k = ca.reshape(pieces[3:12, k], 3, 3).T
+        remap_k = ca.reshape(pieces[12:21, k], 3, 3).T
+        f0 = -(part_k @ acc[k].T) * f_scale
+        f1 = -(part_k @ acc[k + 1].T) * f_scale
+        etas, eta_ds = [], []
+        for i in range(3):
+            sig_i, wd_i = zeta * om_k[i], om_k[i] * root
+            p1, p2 = _phi12(-sig_i * h_phys, wd_i * h_phys)
+            alpha = (h_phys * (p1[0] - p2[0]), h_phys * (p1[1] - p2[1]))
+            beta = (h_phys * p2[0], h_phys * p2[1])
+            ex = (ca.exp(-sig_i * h_phys) * ca.cos(wd_i * h_phys),
+                  ca.exp(-sig_i * h_phys) * ca.sin(wd_i * h_phys))
+            zr = ex[0] * zs[i][0] - ex[1] * zs[i][1] + alpha[0] * f0[i] + beta[0] * f1[i]
+            zi = ex[0] * zs[i][1] + ex[1] * zs[i][0] + alpha[1] * f0[i] + beta[1] * f1[i]
+            eta = zi / wd_i
+            etas.append(eta)
+            eta_ds.append(zr - sig_i * eta)
+        eta_v, eta_dv = remap_k @ ca.vertcat(*etas), remap_k @ ca.vertcat(*eta_ds)
+        nxt = pieces[0:3, k + 1] if k + 1 < n else omega
+        zs = [(eta_dv[i] + zeta * nxt[i] * eta_v[i], nxt[i] * root * eta_v[i]) for i in range(3)]
     z_rows, tip, energy = [], 0, 0
     for i in range(3):
-        f1, f2 = _phi12(-sigma[i] * h_phys, wd[i] * h_phys)
-        alpha = (h_phys * (f1[0] - f2[0]), h_phys * (f1[1] - f2[1]))
-        beta = (h_phys * f2[0], h_phys * f2[1])
-        zr, zi = 0, 0
-        for m in range(1, n):
-            steps = n - 1 - m
-            decay = ca.exp(-sigma[i] * h_phys * steps)
-            ep = (decay * ca.cos(wd[i] * h_phys * steps), decay * ca.sin(wd[i] * h_phys * steps))
-            e1 = (decay * ca.exp(-sigma[i] * h_phys) * ca.cos(wd[i] * h_phys * (steps + 1)),
-                  decay * ca.exp(-sigma[i] * h_phys) * ca.sin(wd[i] * h_phys * (steps + 1)))
-            c = (alpha[0] * ep[0] - alpha[1] * ep[1] + beta[0] * e1[0] - beta[1] * e1[1],
-                 alpha[0] * ep[1] + alpha[1] * ep[0] + beta[0] * e1[1] + beta[1] * e1[0])
-            zr += c[0] * forces[m][i]
-            zi += c[1] * forces[m][i]
-        # the ringing carried in: z_init rings freely for the move's time, e^{lambda T}
-        t_phys = t_s * ps["t_ref"]
-        ring = (ca.exp(-sigma[i] * t_phys) * ca.cos(wd[i] * t_phys),
-                ca.exp(-sigma[i] * t_phys) * ca.sin(wd[i] * t_phys))
-        z0 = (ps["z_init"][2 * i], ps["z_init"][2 * i + 1])
-        zr += ring[0] * z0[0] - ring[1] * z0[1] + ps["z_offset"][2 * i]
-        zi += ring[0] * z0[1] + ring[1] * z0[0] + ps["z_offset"][2 * i + 1]
+        zr = zs[i][0] + ps["z_offset"][2 * i]
+        zi = zs[i][1] + ps["z_offset"][2 * i + 1]
         zw_r, zw_i = w[lay.z.start + 2 * i], w[lay.z.start + 2 * i + 1]
         z_rows += [zw_r - zr, zw_i - zi]
         zr_phys, zi_phys = zw_r * z_ref, zw_i * z_ref
@@ -315,7 +322,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
             cum = cum + acc[k]
         groups.append(ca.vertcat(*rows))
     if linear:
-        lin = ca.reshape(p[N_PARAMS:], 12, 2 * n - 1)  # column j: M_j row-major, then b_j
+        lin = ca.reshape(p[N_PARAMS + PIECE_PARAMS * n :], 12, 2 * n - 1)  # M_j, then b_j
         points = [acc[k] for k in range(1, n)] + [(acc[k] + acc[k + 1]) / 2 for k in range(n)]
         rows = []
         for j, a_p in enumerate(points):

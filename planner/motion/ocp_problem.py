@@ -16,7 +16,7 @@ import numpy as np
 from dynamics.errors import InfeasibleMotionError, LimitViolation
 from dynamics.rigid_body import casadi_dynamics
 from dynamics.robot import RobotModel
-from planner.motion import ocp_model
+from planner.motion import ocp_model, ocp_modes
 from planner.motion.base import finish, infeasible
 from planner.motion.move import Move, Profile, fast_target_modes, residual_of
 from planner.motion.request import MoveRequest
@@ -151,32 +151,55 @@ class MoveProblem:
             w_vib=opt.vibration_weight_s / self.t_ref,
             w_jerk=opt.jerk_weight,
             w_slack=SLACK_PRICE_S / self.t_ref,
-            z_init=_pairs(self.departure_z() / self.z_ref),
+            z_init=np.zeros(6),
             z_offset=np.zeros(6),
         )
+        # the modes along the path: ruckig's, until the OCP has a move of its own
+        self.params = np.concatenate([self.params, np.zeros(ocp_modes.PIECE_PARAMS * self.n)])
+        self.set_path(warm)
+
+    def set_path(self, profile: Profile) -> None:
+        """Take the NLP's modes along the path from `profile` (and the departure state in the
+        first interval's modes)."""
+        robot = self.request.robot
+        pieces = ocp_modes.piece_params(ocp_modes.path_modes(robot, profile, self.n), self.tm)
+        self.params[self._pieces] = pieces
+        self.params[ocp_model.param_slices()["z_init"]] = _pairs(self.departure_z() / self.z_ref)
+
+    @property
+    def _pieces(self) -> slice:
+        return slice(ocp_model.N_PARAMS, ocp_model.N_PARAMS + ocp_modes.PIECE_PARAMS * self.n)
 
     def departure_z(self) -> np.ndarray:
-        """The departure state (d, d') in the target's modes as the NLP's z = eta' + sigma eta
-        + i w_d eta, complex (3,)."""
+        """The departure state (d, d') in the first interval's modes as the NLP's z = eta'
+        + sigma eta + i w_d eta, complex (3,)."""
         x0 = self.request.current_state
-        p = self.tm.participation
-        eta, eta_d = p @ x0[:3], p @ x0[3:]
-        zeta = self.request.options.zeta
-        wd = self.tm.omega * math.sqrt(1 - zeta**2)
-        return eta_d + zeta * self.tm.omega * eta + 1j * wd * eta
+        om, part, _ = ocp_modes.unpack(self.params[self._pieces], self.n)
+        return ocp_modes.to_z(om[0], self.request.options.zeta, part[0] @ x0[:3],
+                              part[0] @ x0[3:])
 
     def offset_z(self) -> np.ndarray:
         """The model correction d of the arrival state, complex (3,) (physical)."""
         v = self.params[ocp_model.param_slices()["z_offset"]] * self.z_ref
         return v[0::2] + 1j * v[1::2]
 
-    def carried_z(self, t_scaled) -> np.ndarray:
-        """What the arrival state holds besides the move's own forcing, for move times T~
-        (K,): the departure state ringing freely for T, plus the correction; (K, 3)."""
-        zeta = self.request.options.zeta
-        lam = self.tm.omega * (-zeta + 1j * math.sqrt(1 - zeta**2))
-        t = np.asarray(t_scaled, dtype=float)[..., None] * self.t_ref
-        return np.exp(lam * t) * self.departure_z() + self.offset_z()
+    def modal_map(self, t_scaled):
+        """The arrival state's dependence on the knot accelerations for move times T~ (K,):
+        (G complex (K, 3 (N-1), 3): per unit a~ (row-major), and the part that does not
+        depend on them, complex (K, 3): the departure state carried along, plus the
+        correction)."""
+        n = self.n
+        t_scaled = np.atleast_1d(np.asarray(t_scaled, dtype=float))
+        b = 3 * (n - 1)
+        acc = np.zeros((b + 1, n + 1, 3))
+        idx = np.arange(b)
+        acc[idx, 1 + idx // 3, idx % 3] = 1.0 / self.a_scale
+        z0 = np.zeros((b + 1, 3), dtype=complex)
+        z0[-1] = self.departure_z()
+        out = ocp_modes.propagate_pieces(self.params[self._pieces], self.tm.omega,
+                                         self.request.options.zeta, t_scaled / n * self.t_ref,
+                                         acc, z0)
+        return out[:, :-1, :], out[:, -1, :] + self.offset_z()
 
     def warm_start_gap(self) -> float | None:
         """Relative objective gap of ruckig's move if it satisfies the residual bound, and that
@@ -227,7 +250,7 @@ class MoveProblem:
     def _constraints(self, t_scaled: np.ndarray):
         """The linear equalities of an exact, residual-free arrival (at rest, on target, z = 0)
         for each fixed T~ of t_scaled (K,): matrices (K, 12, 3 (N-1)) over a~ (row-major) and
-        the right-hand side (12,)."""
+        the right-hand sides (K, 12)."""
         n, k = self.n, t_scaled.size
         h = t_scaled / n  # (K,)
         m = np.arange(1, n)
@@ -235,18 +258,15 @@ class MoveProblem:
         for j in range(3):
             cmat[:, 2 * j, :, j] = 1.0
             cmat[:, 2 * j + 1, :, j] = h[:, None] ** 2 * (n - m)
-        coef = ocp_model.arrival_coefficients(self.tm.omega, self.request.options.zeta,
-                                              h * self.t_ref, n)  # (K, n-1, modes)
-        force = -self.tm.participation / self.a_scale  # (mode, joint) per unit a~
+        cmat = cmat.reshape(k, 12, 3 * (n - 1))
+        gain, carried = self.modal_map(t_scaled)  # the move's forcing must cancel `carried`
         for i in range(3):
-            c = coef[:, :, i, None] * force[i][None, None, :]  # (K, n-1, joints)
-            cmat[:, 6 + 2 * i] = c.real
-            cmat[:, 7 + 2 * i] = c.imag
+            cmat[:, 6 + 2 * i] = gain[:, :, i].real
+            cmat[:, 7 + 2 * i] = gain[:, :, i].imag
         rhs = np.zeros((k, 12))
         rhs[:, 1:6:2] = self.delta_scaled
-        carried = self.carried_z(t_scaled)  # (K, 3): the move's forcing must cancel it
         rhs[:, 6::2], rhs[:, 7::2] = -carried.real, -carried.imag
-        return cmat.reshape(k, 12, 3 * (n - 1)), rhs
+        return cmat, rhs
 
     def _ruckig_on_grid(self) -> np.ndarray:
         """ruckig's knot accelerations on the grid, scaled, at T~ = 1: (N - 1, 3)."""
@@ -339,10 +359,9 @@ class MoveProblem:
         return float(grid[ok[0]]) if ok.size else top
 
     def _arrival_z(self, t_scaled: float, a: np.ndarray) -> np.ndarray:
-        c = ocp_model.arrival_coefficients(self.tm.omega, self.request.options.zeta,
-                                           t_scaled / self.n * self.t_ref, self.n)
-        f = -(a / self.a_scale) @ self.tm.participation.T  # (n-1, modes)
-        return (c * f).sum(axis=0) + self.carried_z(t_scaled)
+        """The NLP's arrival state z, complex (3,), for T~ and a~ (N - 1, 3)."""
+        gain, carried = self.modal_map([t_scaled])
+        return carried[0] + np.asarray(a, dtype=float).ravel() @ gain[0]
 
     # -- solving ------------------------------------------------------------------------------
     def solve(self, torque: str, w0: np.ndarray | None = None, t_min: float = 1.0,
@@ -427,13 +446,15 @@ class MoveProblem:
             return None, profile, info, w, failure
 
     def _correct_model(self, move: Move, w: np.ndarray) -> bool:
-        """If the move's exact arrival (model of record) breaks the residual bound, move the
-        NLP's model correction by the difference between that arrival and the NLP's model of
-        the emitted move; -> whether it did (then the caller solves again)."""
+        """If the move's exact arrival (model of record, `dynamics.propagation`) is above the
+        firing tolerance at the NLP's fire time, take the NLP's modes from the emitted move's
+        path and move its model correction by what is left between the two; -> whether it did
+        (then the caller solves again)."""
         opt = self.request.options
         bound = opt.residual_fraction * opt.settle_tolerance_m
         wait = move.info.get("wait_nlp_s", 0.0)
-        if not math.isfinite(bound) or move.residual.envelope(wait) <= bound * (1 + 1e-6):
+        # the bound sits below the firing tolerance: that margin absorbs small model errors
+        if not math.isfinite(bound) or move.residual.envelope(wait) <= opt.settle_tolerance_m:
             return False
         tip_nlp = move.info.get("residual_tip_nlp_m", 0.0)
         if tip_nlp > bound * (1 + SMOOTHING):
@@ -443,6 +464,7 @@ class MoveProblem:
         a = prof.qdd[1:-1] * self.a_scale
         if a.shape != (self.n - 1, 3):
             return False
+        self.set_path(prof)  # the NLP's modes along the move it now has
         model = self._arrival_z(t_scaled, a)
         x = move.residual.state
         p = self.tm.participation
