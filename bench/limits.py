@@ -137,8 +137,9 @@ DENSE_STEP_S = 2.5e-4  # [s] four times the validator's grid, no breakpoints, no
 
 
 def dense_violations(move, limits: Limits, robot) -> int:
-    """Samples beyond a limit by more than 1e-9 relative on a uniform grid (plus the end),
-    checked here without the validator (0.25 ms grid): velocity, acceleration, jerk, rigid-body torque."""
+    """Samples beyond a limit by more than 1e-9 relative on a uniform 0.25 ms grid (plus the
+    end), checked here without the validator: velocity, acceleration, jerk, rigid-body
+    torque."""
     t = np.r_[np.arange(0.0, move.duration, DENSE_STEP_S), move.duration]
     q, qd, qdd, jerk = move.evaluate(t)
     tau = inverse_dynamics(robot, q, qd, qdd)
