@@ -277,6 +277,19 @@ class VibrationMap:
             natural_frequencies_hz=np.stack([values[f"frequency_{i}"] for i in (1, 2, 3)], -1),
         )
 
+    def lookup_field(self, q, name: str, order: int = LOOKUP_ORDER) -> np.ndarray:
+        """One field (FIELDS) at poses q, as `lookup` computes it, without the other fields.
+
+        q : ndarray, shape (n, 3), [rad], finite -> ndarray, shape (n,), in the field's unit
+        """
+        q = np.atleast_2d(_as_poses(q))
+        if q.ndim != 2 or not np.all(np.isfinite(q)):
+            raise InvalidParameterError(
+                f"q must be finite with shape (n, 3) or (3,), got shape {q.shape}",
+                [{"field": "q"}],
+            )
+        return self._interpolate(_check_field(name), self._coordinates(q), order)
+
     def _coordinates(self, q: np.ndarray) -> np.ndarray:
         """Grid coordinates of poses q (n, 3) [rad]: shape (3, n), in [0, counts)."""
         c = np.mod(q.T / self.grid.step_rad[:, None], np.array(self.grid.counts)[:, None])

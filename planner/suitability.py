@@ -110,14 +110,24 @@ class HoleVerdict:
         }
 
 
+def usable_mask(robot: RobotModel, q, reachable, p, dead_zone_m: float) -> np.ndarray:
+    """Which IK branches can rivet: inside the reach and the joint range, outside the dead zone.
+
+    q : ndarray, shape (..., 4, 3), [rad]; reachable : ndarray, shape (..., 4), bool
+    p : ndarray, shape (..., 3), [m], base frame -> ndarray, shape (..., 4), bool
+    """
+    within = (q >= robot.joint_min - 1e-12) & (q <= robot.joint_max + 1e-12)
+    dead = np.hypot(p[..., 0], p[..., 1]) < dead_zone_m
+    return reachable & within.all(axis=-1) & ~dead[..., None]
+
+
 def _usable_branches(robot: RobotModel, p: np.ndarray, thresholds: Thresholds):
     """(q (n,4,3), usable (n,4), reason per hole or None)."""
     sol = ik_all(robot, p)
     within = (sol.q >= robot.joint_min - 1e-12) & (sol.q <= robot.joint_max + 1e-12)
-    in_range = within.all(axis=2)
     r = np.hypot(p[:, 0], p[:, 1])
     dead = r < thresholds.dead_zone_m
-    usable = sol.reachable & in_range & ~dead[:, None]
+    usable = usable_mask(robot, sol.q, sol.reachable, p, thresholds.dead_zone_m)
     inner, outer = robot.reach
     shoulder_dist = np.hypot(r - robot.lengths[0], p[:, 2])
     reasons: list[str | None] = []
@@ -149,24 +159,36 @@ def _usable_branches(robot: RobotModel, p: np.ndarray, thresholds: Thresholds):
 
 def _map_screen(vmap, robot: RobotModel, gun: Gun, q, usable, e) -> np.ndarray:
     """Usable branches the map does not rule out (all of them where the map does not apply)."""
-    if vmap is None or not _map_applies(vmap, robot, gun):
+    if vmap is None or not map_applies(vmap, robot, gun):
         return usable
-    e_map = vmap.gun.push_direction()
     horizontal = np.abs(e[:, 2]) < 1e-9
     if not horizontal.any():
         return usable
-    # the map's pose (q1 - alpha, q2, q3) with its own e responds as (q1, q2, q3) with e
-    alpha = np.arctan2(e[:, 1], e[:, 0]) - math.atan2(e_map[1], e_map[0])
-    qm = q.copy()
-    qm[..., 0] -= alpha[:, None]
-    tip = vmap.lookup(qm.reshape(-1, 3))["peak_tip_deflection"].reshape(q.shape[:2])
-    tip = np.where(usable, tip, np.inf)
+    tip = np.where(usable, map_peak_tip(vmap, q, e), np.inf)
     best = tip.min(axis=1, keepdims=True)
     keep = usable & (tip <= best * (1 + SCREEN_MARGIN))
     return np.where(horizontal[:, None], keep, usable)
 
 
-def _map_applies(vmap, robot: RobotModel, gun: Gun) -> bool:
+def map_peak_tip(vmap, q, e) -> np.ndarray:
+    """The map's peak tip deflection of branches q pushed along horizontal directions e.
+
+    The map's pose (q1 - alpha, q2, q3) with its own push direction responds as (q1, q2, q3)
+    with e, alpha the angle from the map's direction to e about the joint-1 axis; e must be
+    horizontal (|e_z| < 1e-9) and the map must apply (`map_applies`).
+    q : ndarray, shape (..., k, 3), [rad]; e : ndarray, shape (..., 3)
+    -> ndarray, shape (..., k), [m]
+    """
+    e_map = vmap.gun.push_direction()
+    alpha = np.arctan2(e[..., 1], e[..., 0]) - math.atan2(e_map[1], e_map[0])
+    qm = np.array(q, dtype=float)
+    qm[..., 0] -= alpha[..., None]
+    tip = vmap.lookup_field(qm.reshape(-1, 3), "peak_tip_deflection")
+    return tip.reshape(qm.shape[:-1])
+
+
+def map_applies(vmap, robot: RobotModel, gun: Gun) -> bool:
+    """Whether `vmap` was built for `robot`'s dynamics and `gun` (direction aside, horizontal)."""
     g, m = gun.to_dict(), vmap.gun.to_dict()
     g.pop("direction"), m.pop("direction")
     d = vmap.gun.push_direction()
