@@ -15,6 +15,7 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_BACKGROUND_ABOVE_HOLES | 200 | larger plans answer 202 and run in the background |
 | RIVETPLAN_GZIP_MIN_BYTES | 1000 | responses at least this large are gzipped when accepted |
 | RIVETPLAN_WARM_POOL | true | start the workers of large plans (and their solvers) at start-up |
+| RIVETPLAN_MAX_CANDIDATES | 5000 | placement advice over more candidate frames gets 413 too_large |
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ class Settings(BaseSettings):
     warm_pool: bool = Field(
         default=True, description="start the planner's worker processes and build their "
         "solvers at start-up, so that the first large plan does not wait for them")
+
+    max_candidates: int = Field(
+        default=5000, ge=1, description="candidate frames allowed in one placement advice")
 
     @field_validator("database_url", "map_file", "api_key", mode="before")
     @classmethod

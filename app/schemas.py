@@ -20,6 +20,11 @@ from dynamics.impact import Gun as CoreGun
 from dynamics.kinematics import BRANCHES
 from dynamics.robot import Limits as CoreLimits
 from dynamics.robot import RobotModel
+from planner.advice.blow_rate import MAX_RATES
+from planner.advice.blow_rate import RateSweep as CoreRateSweep
+from planner.advice.placement import PlacementWeights as CorePlacementWeights
+from planner.advice.region import RegionError as CoreRegionError
+from planner.advice.region import SearchRegion as CoreSearchRegion
 from planner.pattern import HolePattern as CoreHolePattern
 from planner.pattern import pattern_from_dict
 from planner.request import ORDERINGS, TIMINGS
@@ -29,6 +34,7 @@ from planner.suitability import CLASSES, HoleVerdict
 from planner.trajectory import PHASES
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 Mat3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
 Branch = Literal[BRANCHES]  # type: ignore[valid-type]
 HoleClass = Literal[CLASSES]  # type: ignore[valid-type]
@@ -227,6 +233,10 @@ class Summary(_Out):
     max_tip_deflection_m: float
     max_residual_vibration_m: float
     solve_time_s: float
+    warnings: list[str] = Field(default_factory=list,
+                                description="e.g. holes whose resonance margin (the blow rate "
+                                            "and its harmonics against the natural "
+                                            "frequencies) is below 5 %")
 
 
 class PlanLinks(_Out):
@@ -398,3 +408,197 @@ def map_to_dict(vmap, fields: dict) -> dict:
                       "build_seconds": seconds if finite else None},
             "fields": {n: {"unit": f[2], "label": f[3]} for n, f in fields.items()},
             "statistics": vmap.statistics().to_dict()}
+
+
+# -- advice (POST /v1/advice/placement, POST /v1/advice/blow-rate) ----------------------------
+_REGION = CoreSearchRegion()
+_WEIGHTS = CorePlacementWeights()
+_SWEEP = CoreRateSweep()
+Range = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+class Region(_In):
+    """Ranges [low, high] of the candidate panel frame's translation (base frame, [m]) and yaw
+    ([rad], rpy[2]); the pattern's roll and pitch are kept. `counts` values per axis (x, y, z,
+    yaw), or `steps` ([m, m, m, rad]) instead. Defaults: the arm's front reach."""
+
+    x: Range = Field(default_factory=lambda: [_REGION.low[0], _REGION.high[0]],
+                     description="[m]")
+    y: Range = Field(default_factory=lambda: [_REGION.low[1], _REGION.high[1]],
+                     description="[m]")
+    z: Range = Field(default_factory=lambda: [_REGION.low[2], _REGION.high[2]],
+                     description="[m]")
+    yaw: Range = Field(default_factory=lambda: [_REGION.low[3], _REGION.high[3]],
+                       description="[rad]")
+    counts: Annotated[list[int], Field(min_length=4, max_length=4)] | None = Field(
+        None, description=f"values per axis x, y, z, yaw; default {list(_REGION.counts)} "
+                          "unless steps are given")
+    steps: Vec4 | None = Field(None, description="grid step per axis [m, m, m, rad] "
+                                                 "(instead of counts)")
+
+
+class PlacementWeights(_In):
+    mean_peak: float = Field(_WEIGHTS.mean_peak, description="weight of mean peak / suitable "
+                                                             "limit")
+    worst_peak: float = Field(_WEIGHTS.worst_peak, description="weight of worst peak / "
+                                                               "unsuitable limit")
+    cycle: float = Field(_WEIGHTS.cycle, description="weight of cycle estimate / blow trains")
+
+
+class PlacementRequest(HolePattern):
+    """A pattern (its frame is the starting guess, judged too) and the region to search."""
+
+    region: Region = Field(default_factory=Region)
+    weights: PlacementWeights = Field(default_factory=PlacementWeights)
+    limits: Limits = Field(default_factory=Limits)
+    start_q: Vec3 | None = Field(None, description="[rad]; null: the robot's home")
+    n_confirm: int = Field(5, ge=1, le=50, description="first candidates confirmed with the "
+                                                       "exact response and the plan's ordering")
+    n_ranked: int = Field(10, ge=1, le=100, description="screening rows returned")
+
+
+class RateRange(_In):
+    low_hz: float = Field(_SWEEP.low_hz, description="[Hz]; default 20 Hz, an assumption")
+    high_hz: float = Field(_SWEEP.high_hz, description="[Hz]; default 40 Hz, an assumption")
+    n_rates: int = Field(_SWEEP.n_rates, description=f"rates swept, 3 to {MAX_RATES}")
+
+
+class BlowRateRequest(HolePattern):
+    """A pattern; its gun's frequency_hz is the requested rate."""
+
+    rates: RateRange = Field(default_factory=RateRange)
+    n_worst: int = Field(5, ge=1, le=50, description="holes whose curves are returned")
+
+
+class FrameOut(_Out):
+    translation: Vec3 = Field(description="[m]")
+    rpy: Vec3 = Field(description="[rad]")
+
+
+class CandidateOut(_Out):
+    frame: FrameOut
+    index: int = Field(description="row of the region's grid (C order over x, y, z, yaw); -1 "
+                                   "for the pattern's own frame")
+    holes_per_class: dict[str, int]
+    worst_peak_tip_deflection_m: float | None
+    mean_peak_tip_deflection_m: float | None
+    n_riveted: int = Field(description="reachable and not unsuitable")
+    blow_time_s: float
+    move_time_s: float
+    cycle_estimate_s: float = Field(description="blow trains + ordered move times [s]")
+    objective: float | None
+    confirmed: bool = Field(description="exact response and the plan's ordering")
+
+
+class RegionOut(_Out):
+    low: Vec4
+    high: Vec4
+    counts: Annotated[list[int], Field(min_length=4, max_length=4)]
+
+
+class PlacementAdvice(_Out):
+    rule: str
+    region: RegionOut
+    weights: PlacementWeights
+    thresholds: dict[str, float] = Field(description="class thresholds [m]")
+    n_candidates: int
+    n_holes: int
+    screening: Literal["map", "exact"]
+    best: CandidateOut
+    current: CandidateOut = Field(description="the pattern's own frame")
+    confirmed: list[CandidateOut]
+    ranked: list[CandidateOut] = Field(description="the screening's first candidates")
+    timings_s: dict[str, float]
+
+
+class HoleRate(_Out):
+    id: str
+    branch: Branch
+    natural_frequencies_hz: Vec3
+    peak_tip_deflection_m: float = Field(description="at the requested rate")
+    best_rate_peak_tip_deflection_m: float
+    resonance_margin: float = Field(description="at the requested rate, dimensionless")
+    best_rate_resonance_margin: float
+    nearest_mode: int = Field(description="1, 2 or 3")
+    nearest_harmonic: int
+
+
+class HoleCurve(_Out):
+    id: str
+    peak_tip_deflection_m: list[float] = Field(description="at each rate of rates_hz")
+
+
+class BlowRateAdvice(_Out):
+    rates_hz: list[float]
+    worst_peak_tip_deflection_m: list[float] = Field(description="the pattern's, at each rate")
+    requested_hz: float
+    requested_worst_m: float
+    best_hz: float
+    best_worst_m: float
+    gain_m: float
+    gain_ratio: float
+    margin_warning: float
+    unreachable: list[str]
+    holes: list[HoleRate]
+    worst_holes: list[HoleCurve]
+    wall_time_s: float
+
+
+def to_core_region(model: Region) -> CoreSearchRegion:
+    low = (model.x[0], model.y[0], model.z[0], model.yaw[0])
+    high = (model.x[1], model.y[1], model.z[1], model.yaw[1])
+    if model.counts is not None and model.steps is not None:
+        raise CoreRegionError("give counts or steps, not both",
+                              [{"field": "region", "counts": model.counts,
+                                "steps": model.steps}])
+    if model.steps is not None:
+        return CoreSearchRegion.from_steps(low, high, model.steps)
+    return CoreSearchRegion(low, high, tuple(model.counts or _REGION.counts))
+
+
+def to_core_limits(model: Limits, robot: RobotModel) -> CoreLimits:
+    return CoreLimits(**{k: robot.limits.to_dict()[k] if v is None else v
+                         for k, v in model.model_dump().items()})
+
+
+def _num(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def candidate_to_dict(c) -> dict:
+    d = c.to_dict()
+    for k in ("worst_peak_tip_deflection_m", "mean_peak_tip_deflection_m", "objective"):
+        d[k] = _num(d[k])
+    return d
+
+
+def placement_to_dict(a) -> dict:
+    th = a.thresholds
+    return {"rule": a.rule, "region": a.region.to_dict(), "weights": a.weights.to_dict(),
+            "thresholds": {"suitable_max_m": th.suitable_max_m,
+                           "unsuitable_above_m": th.unsuitable_above_m},
+            "n_candidates": a.n_candidates, "n_holes": a.n_holes, "screening": a.screening,
+            "best": candidate_to_dict(a.best), "current": candidate_to_dict(a.current),
+            "confirmed": [candidate_to_dict(c) for c in a.confirmed],
+            "ranked": [candidate_to_dict(c) for c in a.ranked],
+            "timings_s": dict(a.timings)}
+
+
+def blow_rate_to_dict(a) -> dict:
+    mr, mb = a.margin_requested, a.margin_best
+    holes = [{"id": hid, "branch": a.branches[i],
+              "natural_frequencies_hz": a.natural_frequencies_hz[i].tolist(),
+              "peak_tip_deflection_m": float(a.requested_peaks_m[i]),
+              "best_rate_peak_tip_deflection_m": float(a.best_peaks_m[i]),
+              "resonance_margin": float(mr.margin[i]),
+              "best_rate_resonance_margin": float(mb.margin[i]),
+              "nearest_mode": int(mr.mode[i]) + 1, "nearest_harmonic": int(mr.harmonic[i])}
+             for i, hid in enumerate(a.hole_ids)]
+    curves = [{"id": a.hole_ids[i], "peak_tip_deflection_m": a.peaks_m[:, i].tolist()}
+              for i in a.worst_holes]
+    return {"rates_hz": a.rates_hz.tolist(), "worst_peak_tip_deflection_m": a.worst_m.tolist(),
+            "requested_hz": a.requested_hz, "requested_worst_m": a.requested_worst_m,
+            "best_hz": a.best_hz, "best_worst_m": a.best_worst_m, "gain_m": a.gain_m,
+            "gain_ratio": a.gain_ratio, "margin_warning": a.margin_warning,
+            "unreachable": list(a.unreachable), "holes": holes, "worst_holes": curves,
+            "wall_time_s": a.wall_time_s}

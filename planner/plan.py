@@ -40,6 +40,7 @@ from planner.motion import plan_move
 from planner.motion.request import MoveOptions, MoveRequest
 from planner.ordering import order_holes
 from planner.request import PlanRequest
+from planner.resonance import resonance_warnings
 from planner.result import PlannedHole, PlanResult, PlanSummary, Rejection
 from planner.suitability import SUITABLE_MAX_M, Thresholds, assess_holes
 from planner.trajectory import DwellSegment, MoveSegment, PlanTrajectory
@@ -365,4 +366,6 @@ def _summary(n_holes, holes, rejected, traj, moves, robot, solve_s, gun) -> Plan
         max_tip_deflection_m=float(max(tips)),
         max_residual_vibration_m=float(max(h.residual_tip_m for h in holes)),
         solve_time_s=solve_s,
+        warnings=resonance_warnings([h.verdict.id for h in holes], [
+            h.verdict.natural_frequencies_hz for h in holes], gun.frequency_hz),
     )

@@ -44,6 +44,7 @@ class PlanSummary:
 
     max_abs_torque_nm : ndarray, shape (3,) -- of tau_total (rigid + impact)
     max_abs_rigid_torque_nm : ndarray, shape (3,) -- of tau_rigid, held to the limits
+    warnings : tuple of str -- e.g. holes whose resonance margin is below 5 % (planner.resonance)
     """
 
     n_holes: int
@@ -57,6 +58,7 @@ class PlanSummary:
     max_tip_deflection_m: float
     max_residual_vibration_m: float
     solve_time_s: float
+    warnings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)

@@ -8,7 +8,9 @@ blows, force, pulse and damping, only the rate changed -- gives each hole's peak
 over its window [0, N/f]; the pattern's worst peak is their maximum. The rate that minimises
 the pattern's worst peak is the best point of the sweep, refined by a bounded scalar search
 between its two neighbours (scipy.optimize.minimize_scalar); the gain is measured against the
-exact worst peak at the requested rate. Per hole the resonance margin (planner.resonance) is
+exact worst peak at the requested rate. Where the worst peak is flat in the rate (the first
+blow's own peak, before any build-up, rules it) the rate nearest the requested one is taken
+among the tied ones. Per hole the resonance margin (planner.resonance) is
 given at the requested and at the best rate.
 
 The adjustable range defaults to 20-40 Hz: an assumption (MODEL.md gives the gun's 30 Hz, not
@@ -38,6 +40,7 @@ DEFAULT_RANGE_HZ = (20.0, 40.0)  # an assumption: the gun's adjustable range is 
 DEFAULT_RATES = 81
 MAX_RATES = 401
 REFINE_XATOL_HZ = 1e-3
+TIE_RTOL = 1e-9  # rates whose worst peaks are this close tie; the nearest to the requested wins
 
 
 @dataclass(frozen=True)
@@ -140,12 +143,13 @@ def advise_blow_rate(robot: RobotModel, pattern: HolePattern, sweep: RateSweep |
     rates = sweep.rates()
     peaks = np.array([_peaks(robot, q, e, gun, f) for f in rates])  # (r, h)
     worst = peaks.max(axis=1)
-    k = int(np.argmin(worst))
+    ties = np.flatnonzero(worst <= worst.min() * (1 + TIE_RTOL))  # a plateau: the first
+    k = int(ties[np.argmin(np.abs(rates[ties] - gun.frequency_hz))])  # blow's peak rules
     best_hz, best_worst = float(rates[k]), float(worst[k])
     lo, hi = float(rates[max(k - 1, 0)]), float(rates[min(k + 1, rates.size - 1)])
     res = minimize_scalar(lambda f: float(_peaks(robot, q, e, gun, f).max()), bounds=(lo, hi),
                           method="bounded", options={"xatol": REFINE_XATOL_HZ})
-    if res.fun < best_worst:
+    if res.fun < best_worst * (1 - TIE_RTOL):
         best_hz, best_worst = float(res.x), float(res.fun)
     best_peaks = _peaks(robot, q, e, gun, best_hz)
     req_peaks = np.array([v.peak_tip_deflection_m for v in used])
