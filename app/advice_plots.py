@@ -93,7 +93,8 @@ def blow_rate_png(advice) -> bytes:
 def region_png(region, y_value: float = 0.0, z_value: float = 0.0) -> bytes:
     """The suitable region: an x-z section (at y) and an x-y section (at z), by class."""
     cmap = ListedColormap([CLASS_COLOURS[c] for c in CLASSES])
-    fig = Figure(figsize=(11.0, 5.0))
+    fig = Figure(figsize=(9.0, 5.5))
+    fig.subplots_adjust(bottom=0.17, wspace=0.3)
     for k, (axis, value, other) in enumerate((("y", y_value, "z"), ("z", z_value, "y"))):
         ax = fig.add_subplot(1, 2, k + 1)
         h, v, cls, at = region.section(axis, value)

@@ -3,7 +3,7 @@
 rivetplan map build --step-deg 10 [gun options] --out FILE
 rivetplan map info FILE
 rivetplan map slice --theta1-deg 90 --quantity peak_tip_deflection --out slice.png
-rivetplan map findings
+rivetplan map findings [--region-png FILE] [--region-step-m 0.05]
 """
 
 from __future__ import annotations
@@ -77,6 +77,10 @@ def register(subparsers) -> None:
     findings.add_argument("--map", type=Path, default=None, help="map file (default: shipped)")
     findings.add_argument("--moves", type=int, default=20, help="moves for finding (i)")
     findings.add_argument("--seed", type=int, default=0)
+    findings.add_argument("--region-step-m", type=float, default=0.05,
+                          help="grid step of the suitable-region search [m] (default 0.05)")
+    findings.add_argument("--region-png", type=Path, default=None,
+                          help="draw the suitable region (x-z and x-y sections) to this PNG")
     findings.set_defaults(run=run_findings)
 
 
@@ -184,5 +188,43 @@ def run_slice(args) -> int:
 
 
 def run_findings(args) -> int:
-    print(format_findings(paper_findings(_load(args.map), n_moves=args.moves, seed=args.seed)))
+    from planner.advice.workspace import suitable_region
+
+    vmap = _load(args.map)
+    print(format_findings(paper_findings(vmap, n_moves=args.moves, seed=args.seed)))
+    region = suitable_region(paper_robot(), vmap, step_m=args.region_step_m)
+    print(region_text(region))
+    if args.region_png is not None:
+        from app.advice_plots import region_png
+
+        args.region_png.parent.mkdir(parents=True, exist_ok=True)
+        args.region_png.write_bytes(region_png(region))
+        print(f"wrote {args.region_png}: x-z section at y = 0, x-y section at z = 0")
     return 0
+
+
+def region_text(region) -> str:
+    """The suitable region's extent, in words and numbers (finding (iv))."""
+    ext = region.extent()
+    box = ext["bounding_box_m"]
+    lines = [
+        "(iv) Suitable region for riveting (the paper's aim): tool points of the front "
+        f"workspace (base frame, x >= 0, {region.step_m:g} m grid), default gun pushing along "
+        "+x (normals along x), best IK branch by the exact response:",
+        f"     {ext['n_suitable']} of {ext['n_reachable']} reachable points are suitable "
+        f"({100 * ext['share_of_reachable']:.1f} %), {ext['volume_m3']:.3f} m^3; "
+        + ", ".join(f"{k} {v}" for k, v in ext["counts"].items()),
+    ]
+    if box is not None:
+        lines.append("     extent: " + ", ".join(f"{a} [{lo:+.2f}, {hi:+.2f}] m"
+                                                 for a, (lo, hi) in box.items()))
+        for axis, value in (("y", 0.0), ("z", 0.0)):
+            h, v, cls, at = region.section(axis, value)
+            other = "z" if axis == "y" else "y"
+            ok = cls == 0
+            if ok.any():
+                xs, vs = h[np.nonzero(ok)[0]], v[np.nonzero(ok)[1]]
+                lines.append(f"     section {axis} = {at:+.2f} m: suitable x [{xs.min():+.2f}, "
+                             f"{xs.max():+.2f}] m, {other} [{vs.min():+.2f}, {vs.max():+.2f}] m, "
+                             f"{int(ok.sum())} of {int((cls != 3).sum())} reachable points")
+    return "\n".join(lines)

@@ -88,6 +88,7 @@ def summary_text(result) -> str:
         + ", ".join(f"j{j + 1} {s.max_abs_torque_nm[j]:.1f} N m" for j in range(3)),
         f"solved in {s.solve_time_s:.2f} s",
     ]
+    lines += [f"warning: {w}" for w in s.warnings]
     if result.rejected:
         lines.append("rejected:")
         for r in result.rejected[:20]:
