@@ -29,7 +29,7 @@ from scipy.optimize import minimize_scalar
 
 from dynamics.response import impact_response
 from dynamics.robot import RobotModel
-from planner.errors import InvalidParameterError, UnreachableError
+from planner.errors import InvalidParameterError, TooLargeError, UnreachableError
 from planner.pattern import HolePattern
 from planner.resonance import MARGIN_WARNING, resonance_margin
 from planner.suitability import Thresholds, assess_holes
@@ -40,6 +40,7 @@ DEFAULT_RANGE_HZ = (20.0, 40.0)  # an assumption: the gun's adjustable range is 
 DEFAULT_RATES = 81
 MAX_RATES = 401
 REFINE_XATOL_HZ = 1e-3
+MAX_SWEEP_BLOWS = 2_000_000  # holes x rates x blows per sweep (a 243-hole default: 394k)
 TIE_RTOL = 1e-9  # rates whose worst peaks are this close tie; the nearest to the requested wins
 
 
@@ -138,6 +139,13 @@ def advise_blow_rate(robot: RobotModel, pattern: HolePattern, sweep: RateSweep |
     if not used:
         raise UnreachableError(f"none of the {len(verdicts)} holes is reachable",
                                [{"id": v.id, "reason": v.reason} for v in verdicts])
+    work = len(used) * sweep.n_rates * gun.blows
+    if work > MAX_SWEEP_BLOWS:
+        raise TooLargeError(
+            f"the sweep asks {len(used)} holes x {sweep.n_rates} rates x {gun.blows} blows = "
+            f"{work} blow responses; the limit is {MAX_SWEEP_BLOWS}",
+            [{"field": "rates.n_rates", "n_holes": len(used), "n_rates": sweep.n_rates,
+              "blows": gun.blows, "max": MAX_SWEEP_BLOWS}])
     q = np.array([v.q for v in used])
     e = np.array([v.push_direction for v in used])
     rates = sweep.rates()

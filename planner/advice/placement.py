@@ -23,8 +23,10 @@ Screening, batched over candidates, holes and branches: IK of every hole of ever
 the usable branches (planner.suitability.usable_mask), the vibration map's peak tip deflection
 of each (planner.suitability.map_peak_tip; where the map does not apply -- another gun, or a
 push direction that is not horizontal -- the exact response instead, about 85 us per branch),
-the least per hole; the cycle over one sequence: the order `order_holes` finds at the best
-candidate by vibration, timed at every candidate with its own best branches.
+the least per hole (without the map at most MAX_EXACT_POINTS holes x candidates, else 413);
+the cycle over one sequence: the order `order_holes` finds at the best candidate by vibration,
+timed at every candidate with its near-equal branches by planner.ordering's branch rule (the
+Viterbi of its stage 2, batched over candidates).
 
 Confirmation: the first `n_confirm` candidates of the screening, and the pattern's own frame,
 are judged again as a plan judges them: `assess_holes` (every usable branch by the exact
@@ -46,7 +48,7 @@ from dynamics.kinematics import ik_all
 from dynamics.response import impact_response
 from dynamics.robot import Limits, RobotModel
 from planner.advice.region import SearchRegion
-from planner.errors import InvalidParameterError
+from planner.errors import InvalidParameterError, TooLargeError
 from planner.move_time import move_time
 from planner.ordering import order_holes
 from planner.pattern import HolePattern, PanelFrame
@@ -64,6 +66,7 @@ logger = logging.getLogger(__name__)
 DEFAULT_CONFIRM = 5
 MAX_CONFIRM = 50
 CHUNK_POINTS = 60_000  # holes x candidates per screening block (4 branches each)
+MAX_EXACT_POINTS = 5_000  # holes x candidates screened without the map (4 exact responses each)
 RULE = (
     "every hole must be reachable (candidates with unreachable holes rank after the others, "
     "fewest first), then the objective J = w_mean mean_peak / suitable_max_m + w_worst "
@@ -222,6 +225,15 @@ def _screen(robot, pattern, rows, vmap, thresholds) -> tuple[_Screen, str]:
     e_all = _push(pattern, rot)
     use_map = vmap is not None and map_applies(vmap, robot, pattern.gun) \
         and bool(np.all(np.abs(e_all[..., 2]) < 1e-9))
+    if not use_map and m * n > MAX_EXACT_POINTS:
+        why = ("no map" if vmap is None else "the map was built for another gun"
+               if not map_applies(vmap, robot, pattern.gun) else "a push direction is not "
+               "horizontal")
+        raise TooLargeError(
+            f"without the vibration map ({why}) every branch is screened by the exact "
+            f"response: {m} candidates x {n} holes is more than {MAX_EXACT_POINTS}; use fewer "
+            "candidates", [{"field": "region.counts", "n_candidates": m, "n_holes": n,
+                            "max_exact_points": MAX_EXACT_POINTS}])
     tip = np.empty((m, n))
     q_all = np.empty((m, n, 4, 3))
     alt = np.empty((m, n, 4), dtype=bool)
