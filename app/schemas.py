@@ -485,9 +485,13 @@ class CandidateOut(_Out):
     n_riveted: int = Field(description="reachable and not unsuitable")
     blow_time_s: float
     move_time_s: float
-    cycle_estimate_s: float = Field(description="blow trains + ordered move times [s]")
+    cycle_estimate_s: float | None = Field(description="blow trains + ordered move times "
+                                                       "(+ settle_time_s when confirmed) [s]")
     objective: float | None
     confirmed: bool = Field(description="exact response and the plan's ordering")
+    settle_time_s: float | None = Field(description="firing waits [s]: the ringing each rivet "
+                                                    "leaves, decaying through the next move; "
+                                                    "null for screening rows")
 
 
 class RegionOut(_Out):
@@ -567,7 +571,8 @@ def _num(x: float) -> float | None:
 
 def candidate_to_dict(c) -> dict:
     d = c.to_dict()
-    for k in ("worst_peak_tip_deflection_m", "mean_peak_tip_deflection_m", "objective"):
+    for k in ("worst_peak_tip_deflection_m", "mean_peak_tip_deflection_m", "objective",
+              "cycle_estimate_s", "settle_time_s"):
         d[k] = _num(d[k])
     return d
 

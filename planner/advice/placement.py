@@ -16,8 +16,11 @@ from a `SearchRegion`. The rule, in this order:
 The cycle estimate is the planner's cost model: the riveted holes (reachable, not unsuitable:
 what a default plan keeps) take one blow train each (`Gun.duration_s`) and the moves between
 them the time-optimal jerk-limited rest-to-rest time of planner.move_time, in an order of
-planner.ordering. It leaves out the settling waits (the OCP arrives settled) and the torque
-limits' slowing: a full `planner.plan` reports the planned cycle.
+planner.ordering; the confirmed candidates add the firing waits (`settle_estimate`: each
+rivet's ringing decaying through the next move, the plan's own carry of the state, without
+the move's own vibration or the OCP's cancelling of it). The screening's cycle leaves the waits
+out. Neither holds the torque limits' slowing: a full `planner.plan` reports the planned
+cycle.
 
 Screening, batched over candidates, holes and branches: IK of every hole of every candidate,
 the usable branches (planner.suitability.usable_mask), the vibration map's peak tip deflection
@@ -45,13 +48,20 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dynamics.kinematics import ik_all
-from dynamics.response import impact_response
+from dynamics.response import (
+    free_vibration,
+    impact_end_state,
+    impact_response,
+    residual_from_state,
+    target_modes_batch,
+)
 from dynamics.robot import Limits, RobotModel
 from planner.advice.region import SearchRegion
 from planner.errors import InvalidParameterError, TooLargeError
 from planner.move_time import move_time
 from planner.ordering import order_holes
 from planner.pattern import HolePattern, PanelFrame
+from planner.request import SETTLE_TOLERANCE_M
 from planner.suitability import (
     CLASSES,
     Thresholds,
@@ -107,9 +117,11 @@ class CandidateFigures:
     holes_per_class : dict, class (planner.suitability.CLASSES) -> count
     worst_peak_m, mean_peak_m : float, [m] -- over the reachable holes' best branches
     n_riveted : int -- reachable and not unsuitable (what a default plan rivets)
-    blow_time_s, move_time_s, cycle_estimate_s : float, [s] -- cycle = blows + moves
+    blow_time_s, move_time_s, cycle_estimate_s : float, [s] -- cycle = blows + moves (+ settle)
     objective : float -- J of the module docstring (nan when no hole is reachable)
     confirmed : bool -- figures from assess_holes and order_holes (else the screening's)
+    settle_time_s : float, [s] -- firing waits (`settle_estimate`), confirmed ones only (else
+        nan, and not in the screening's cycle)
     """
 
     frame: PanelFrame
@@ -123,6 +135,7 @@ class CandidateFigures:
     cycle_estimate_s: float
     objective: float
     confirmed: bool
+    settle_time_s: float = math.nan
 
     @property
     def n_unreachable(self) -> int:
@@ -140,6 +153,7 @@ class CandidateFigures:
             "n_riveted": self.n_riveted, "blow_time_s": self.blow_time_s,
             "move_time_s": self.move_time_s, "cycle_estimate_s": self.cycle_estimate_s,
             "objective": self.objective, "confirmed": self.confirmed,
+            "settle_time_s": self.settle_time_s,
         }
 
 
@@ -309,7 +323,32 @@ def _objective(mean, worst, cycle, blow_s, th: Thresholds, w: PlacementWeights):
             + w.cycle * cycle / blow_s)
 
 
-def _confirm(robot, pattern, frame, index, vmap, th, w, limits, start_q) -> CandidateFigures:
+def settle_estimate(robot: RobotModel, q_seq, e_seq, legs, gun, tolerance_m: float) -> float:
+    """Summed firing waits of a sequence when the moves neither add vibration nor cancel it.
+
+    Each rivet's blows leave the arm ringing (dynamics.response.impact_end_state); the ringing
+    decays freely through the next move, in the modes of the next hole (planner.plan's carry
+    of the state); the gun fires once the tip envelope is below `tolerance_m`. The plan adds
+    the move's own vibration, and its OCP cancels part of the ringing: this is the plan's
+    formula with the move's own residual left out.
+    q_seq : (k, 3) [rad]; e_seq : (k, 3); legs : (k,) [s], legs[j] ends at hole j -> [s]
+    """
+    q_seq = np.asarray(q_seq, dtype=float)
+    if q_seq.shape[0] < 2:
+        return 0.0
+    delta, delta_dot = impact_end_state(robot, q_seq[:-1], gun, np.asarray(e_seq)[:-1])
+    zeta = gun.damping_ratio
+    total = 0.0
+    for j, tm in enumerate(target_modes_batch(robot, q_seq[1:])):
+        sigma, wd = zeta * tm.omega, tm.omega * math.sqrt(1 - zeta**2)
+        fx, fv = free_vibration(tm.participation @ delta[j], tm.participation @ delta_dot[j],
+                                tm.omega, sigma, wd, float(legs[j + 1]))
+        total += residual_from_state(tm, zeta, fx, fv).settle_time(tolerance_m)
+    return float(total)
+
+
+def _confirm(robot, pattern, frame, index, vmap, th, w, limits, start_q,
+             tolerance_m) -> CandidateFigures:
     """Exact figures of one frame: assess_holes (as POST /v1/suitability) and order_holes."""
     p = replace(pattern, frame=frame)
     verdicts = assess_holes(robot, p, th, vmap)
@@ -317,16 +356,20 @@ def _confirm(robot, pattern, frame, index, vmap, th, w, limits, start_q) -> Cand
     tips = np.array([v.peak_tip_deflection_m for v in verdicts if v.reachable])
     kept = [v for v in verdicts if v.reachable and v.cls != "unsuitable"]
     blow = len(kept) * pattern.gun.duration_s
-    moves = 0.0
+    moves = settle = 0.0
     if kept:
         order = order_holes([np.array([q for _, q in v.alternatives]) for v in kept], start_q,
                             limits, time_limit_s=order_budget_s(len(kept)))
         moves = order.total_time
+        seq = list(order.order)
+        settle = settle_estimate(robot, order.q_visits, [kept[h].push_direction for h in seq],
+                                 order.leg_times, pattern.gun, tolerance_m)
     worst = float(tips.max()) if tips.size else math.nan
     mean = float(tips.mean()) if tips.size else math.nan
-    obj = _objective(mean, worst, blow + moves, len(pattern) * pattern.gun.duration_s, th, w)
+    cycle = blow + moves + settle
+    obj = _objective(mean, worst, cycle, len(pattern) * pattern.gun.duration_s, th, w)
     return CandidateFigures(frame, index, counts, worst, mean, len(kept), blow, moves,
-                            blow + moves, float(obj), True)
+                            cycle, float(obj), True, settle)
 
 
 def advise_placement(
@@ -342,6 +385,7 @@ def advise_placement(
     n_confirm: int = DEFAULT_CONFIRM,
     n_ranked: int = 10,
     max_candidates: int | None = None,
+    settle_tolerance_m: float = SETTLE_TOLERANCE_M,
 ) -> PlacementAdvice:
     """Rank the candidate frames of `region` for `pattern` (module docstring).
 
@@ -349,6 +393,7 @@ def advise_placement(
     limits, start_q : the plan's (default the robot's limits and home pose)
     n_confirm : candidates confirmed exactly, 1 to MAX_CONFIRM; n_ranked : screening rows kept
     max_candidates : TooLargeError (413) above it
+    settle_tolerance_m : [m] the plan's firing tolerance (the confirmed cycle's waits)
     """
     t_all = time.perf_counter()
     region = region or SearchRegion()
@@ -407,9 +452,10 @@ def advise_placement(
     ranked = tuple(figures(int(i)) for i in key[:max(n_ranked, n_confirm)])
     t0 = time.perf_counter()
     confirmed = sorted(
-        (_confirm(robot, pattern, c.frame, c.index, vmap, th, weights, limits, start_q)
-         for c in ranked[:n_confirm]), key=CandidateFigures.rank_key)
-    current = _confirm(robot, pattern, pattern.frame, -1, vmap, th, weights, limits, start_q)
+        (_confirm(robot, pattern, c.frame, c.index, vmap, th, weights, limits, start_q,
+                  settle_tolerance_m) for c in ranked[:n_confirm]), key=CandidateFigures.rank_key)
+    current = _confirm(robot, pattern, pattern.frame, -1, vmap, th, weights, limits, start_q,
+                       settle_tolerance_m)
     timings["confirm_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_all
     grid_obj = np.where(counts[:, 3] == 0, obj, np.inf).reshape(region.counts)

@@ -46,7 +46,8 @@ def test_ranking_figures_equal_a_direct_suitability_at_the_chosen_frame(client, 
     assert best["worst_peak_tip_deflection_m"] == max(tips)
     assert best["mean_peak_tip_deflection_m"] == pytest.approx(sum(tips) / len(tips), rel=1e-12)
     assert best["n_riveted"] == sum(h["reachable"] and h["class"] != "unsuitable" for h in holes)
-    assert best["cycle_estimate_s"] == pytest.approx(best["blow_time_s"] + best["move_time_s"])
+    assert best["cycle_estimate_s"] == pytest.approx(
+        best["blow_time_s"] + best["move_time_s"] + best["settle_time_s"])
     assert best["blow_time_s"] == pytest.approx(best["n_riveted"] * 20 / 30)
 
 

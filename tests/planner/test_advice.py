@@ -20,13 +20,14 @@ from planner.advice.placement import (
     advise_placement,
     frame_of,
     order_budget_s,
+    settle_estimate,
 )
 from planner.advice.region import RegionError, SearchRegion
 from planner.errors import InvalidParameterError, TooLargeError
 from planner.ordering import order_holes
 from planner.pattern import pattern_from_dict
 from planner.plan import plan
-from planner.request import PlanOptions, PlanRequest
+from planner.request import SETTLE_TOLERANCE_M, PlanOptions, PlanRequest
 from planner.resonance import resonance_margin, resonance_warnings
 from planner.suitability import Thresholds, assess_holes
 
@@ -55,7 +56,9 @@ def _brute_objective(pattern, frame, w: PlacementWeights, th: Thresholds, vmap):
     kept = [v for v in verdicts if v.reachable and v.cls != "unsuitable"]
     order = order_holes([np.array([q for _, q in v.alternatives]) for v in kept], ROBOT.home,
                         ROBOT.limits, time_limit_s=order_budget_s(len(kept)))
-    cycle = order.total_time + len(kept) * p.gun.duration_s
+    waits = settle_estimate(ROBOT, order.q_visits, [kept[h].push_direction for h in order.order],
+                            order.leg_times, p.gun, SETTLE_TOLERANCE_M)
+    cycle = order.total_time + len(kept) * p.gun.duration_s + waits
     j = (w.mean_peak * tips.mean() / th.suitable_max_m
          + w.worst_peak * tips.max() / th.unsuitable_above_m
          + w.cycle * cycle / (len(p) * p.gun.duration_s))
@@ -95,6 +98,18 @@ def test_placement_beats_the_pattern_frame_on_the_flat_example():
     assert advice.current.n_unreachable > 0  # the example's corners are out of reach
     assert advice.best.rank_key() < advice.current.rank_key()
     assert sum(advice.best.holes_per_class.values()) == len(pattern)
+
+
+def test_the_confirmed_cycle_estimate_is_near_the_planned_cycle():
+    # the estimate: blows + the ordering's move times + the carried ringing's waits; the plan
+    # (OCP) adds each move's own vibration and cancels part of the ringing
+    pattern = _panel()
+    region = SearchRegion((0.7, 0, 0, 0), (0.7, 0, 0, 0), (1, 1, 1, 1))
+    est = advise_placement(ROBOT, pattern, region, default_map(), n_confirm=1).best
+    res = plan(PlanRequest.for_robot(ROBOT, pattern), ROBOT, default_map())
+    assert res.summary.n_planned == est.n_riveted == len(pattern)
+    assert est.cycle_estimate_s == pytest.approx(res.summary.cycle_time_s, rel=0.05)
+    assert est.settle_time_s > 0
 
 
 def test_exact_screening_without_a_map_agrees_with_the_map_ranking_rule():
