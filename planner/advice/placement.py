@@ -297,23 +297,37 @@ def _class_counts(tip: np.ndarray, th: Thresholds) -> np.ndarray:
 def _sequence_cycle(q, alt, riveted, seq, start_q, limits) -> np.ndarray:
     """Least move time along hole sequence `seq` per candidate, over its riveted holes, each
     at one of its near-equal branches: planner.ordering's stage 2 (Viterbi), batched over
-    candidates. [s], shape (m,).
+    candidates; only the legs between near-equal branches are timed. [s], shape (m,).
 
     q : (m, n, 4, 3) [rad]; alt : (m, n, 4) bool; riveted : (m, n) bool; seq : (n,) int
     """
-    m = q.shape[0]
+    step = max(1, CHUNK_POINTS // (4 * len(seq)))  # candidates per block: cache-sized arrays
+    return np.concatenate([
+        _sequence_cycle_block(q[lo:lo + step], alt[lo:lo + step], riveted[lo:lo + step], seq,
+                              start_q, limits) for lo in range(0, q.shape[0], step)])
+
+
+def _sequence_cycle_block(q, alt, riveted, seq, start_q, limits) -> np.ndarray:
+    qs, a, r = q[:, seq], alt[:, seq], riveted[:, seq]
+    m, n = r.shape
+    idx = np.where(r, np.arange(n), -1)
+    prev = np.concatenate([np.full((m, 1), -1), np.maximum.accumulate(idx, axis=1)[:, :-1]], 1)
+    first = prev < 0  # the leg from the start configuration (kept in branch slot 0)
+    pp = np.maximum(prev, 0)
+    q_prev = np.take_along_axis(qs, pp[:, :, None, None], 1)
+    q_prev[first] = np.asarray(start_q, dtype=float)
+    a_prev = np.take_along_axis(a, pp[:, :, None], 1)
+    a_prev[first] = (True, False, False, False)
+    pairs = r[:, :, None, None] & a_prev[:, :, :, None] & a[:, :, None, :]  # (m, n, 4, 4)
+    c, k, i, j = np.nonzero(pairs)
+    cost = np.full((n, m, 4, 4), np.inf)  # hole-major: each step reads one block
+    cost[k, c, i, j] = move_time(q_prev[c, k, i], qs[c, k, j], limits)
     value = np.zeros((m, 4))
-    value[:, 1:] = np.inf  # at the start: one configuration, kept in column 0
-    q_prev = np.broadcast_to(np.asarray(start_q, dtype=float), (m, 4, 3)).copy()
-    for h in seq:
-        r = riveted[:, h]
-        if not r.any():
-            continue
-        step = move_time(q_prev[:, :, None, :], q[:, h, None, :, :], limits)  # (m, 4, 4)
-        total = value[:, :, None] + step
-        new = np.where(alt[:, h], total.min(axis=1), np.inf)
-        value = np.where(r[:, None], new, value)
-        q_prev = np.where(r[:, None, None], q[:, h], q_prev)
+    value[:, 1:] = np.inf
+    rt = np.ascontiguousarray(r.T)
+    for h in range(n):
+        new = (value[:, :, None] + cost[h]).min(axis=1)
+        value = np.where(rt[h, :, None], new, value)
     out = value.min(axis=1)
     return np.where(np.isfinite(out), out, 0.0)
 
