@@ -23,7 +23,7 @@ from pathlib import Path
 from dynamics.robot import paper_robot
 from dynamics.vibration_map import default_map
 from planner.advice.blow_rate import advise_blow_rate
-from planner.advice.placement import advise_placement
+from planner.advice.placement import advise_placement, objective_value
 from planner.advice.region import SearchRegion
 from planner.pattern import pattern_from_dict
 from planner.plan import plan
@@ -32,15 +32,18 @@ from planner.request import PlanOptions, PlanRequest
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
-def _row(label, c, planned) -> str:
+def _row(label, c, planned, advice) -> str:
     s = planned.summary
+    j_planned = objective_value(c.mean_peak_m, c.worst_peak_m, s.cycle_time_s,
+                                advice.n_holes * planned.request.pattern.gun.duration_s,
+                                advice.thresholds, advice.weights)
     counts = " ".join(f"{k[:4]} {v:3d}" for k, v in c.holes_per_class.items())
     return (f"{label:8s} {counts} | worst {c.worst_peak_m * 1e3:6.3f} mm | estimate "
             f"{c.cycle_estimate_s:6.1f} s | planned {s.n_planned:3d} holes, cycle "
             f"{s.cycle_time_s:6.1f} s (moves {s.motion_time_s:5.1f}, settle "
             f"{s.cycle_time_s - s.motion_time_s - s.riveting_time_s:5.1f}) | worst planned "
             f"{s.max_tip_deflection_m * 1e3:6.3f} mm | warnings {len(s.warnings)} | J "
-            f"{c.objective:.4f}")
+            f"{c.objective:.4f} (with the planned cycle {j_planned:.4f})")
 
 
 def main() -> None:
@@ -76,8 +79,8 @@ def main() -> None:
     print(f"\nflat example, planned in full ({args.timing}); advised frame translation "
           f"{[round(float(x), 4) for x in b.translation]} m, rpy "
           f"{[round(float(x), 4) for x in b.rpy]} rad")
-    print(_row("before", advice.current, before))
-    print(_row("after", advice.best, after))
+    print(_row("before", advice.current, before, advice))
+    print(_row("after", advice.best, after, advice))
     for w in before.summary.warnings + after.summary.warnings:
         print(f"  warning: {w[:160]}...")
 

@@ -332,7 +332,8 @@ def _sequence_cycle_block(q, alt, riveted, seq, start_q, limits) -> np.ndarray:
     return np.where(np.isfinite(out), out, 0.0)
 
 
-def _objective(mean, worst, cycle, blow_s, th: Thresholds, w: PlacementWeights):
+def objective_value(mean, worst, cycle, blow_s, th: Thresholds, w: PlacementWeights):
+    """J of the module docstring; mean, worst [m], cycle, blow_s [s] (arrays broadcast)."""
     return (w.mean_peak * mean / th.suitable_max_m + w.worst_peak * worst / th.unsuitable_above_m
             + w.cycle * cycle / blow_s)
 
@@ -381,7 +382,7 @@ def _confirm(robot, pattern, frame, index, vmap, th, w, limits, start_q,
     worst = float(tips.max()) if tips.size else math.nan
     mean = float(tips.mean()) if tips.size else math.nan
     cycle = blow + moves + settle
-    obj = _objective(mean, worst, cycle, len(pattern) * pattern.gun.duration_s, th, w)
+    obj = objective_value(mean, worst, cycle, len(pattern) * pattern.gun.duration_s, th, w)
     return CandidateFigures(frame, index, counts, worst, mean, len(kept), blow, moves,
                             cycle, float(obj), True, settle)
 
@@ -440,7 +441,7 @@ def advise_placement(
     # the sequence: order_holes at the best candidate by reach and vibration alone
     t0 = time.perf_counter()
     riveted = reach & (scr.tip <= th.unsuitable_above_m)
-    vib = _objective(mean, worst, 0.0, blow_s, th, weights)
+    vib = objective_value(mean, worst, 0.0, blow_s, th, weights)
     ref = int(np.lexsort((np.nan_to_num(vib, nan=np.inf), counts[:, 3]))[0])
     ref_holes = np.flatnonzero(riveted[ref])
     seq = np.arange(n)
@@ -451,7 +452,7 @@ def advise_placement(
         seq = np.concatenate([first, np.setdiff1d(np.arange(n), first)])
     moves = _sequence_cycle(scr.q, scr.alt, riveted, seq, start_q, limits)
     blows = riveted.sum(1) * pattern.gun.duration_s
-    obj = _objective(mean, worst, blows + moves, blow_s, th, weights)
+    obj = objective_value(mean, worst, blows + moves, blow_s, th, weights)
     timings["screen_cycle_s"] = time.perf_counter() - t0
 
     key = np.lexsort((np.nan_to_num(obj, nan=np.inf), counts[:, 3]))

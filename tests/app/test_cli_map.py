@@ -108,3 +108,12 @@ def test_findings_prints_finding_iii_with_its_counts(rivetplan, capsys):
     for label, name in (("joint 2", "peak_deflection_j2"), ("tip", "peak_tip_deflection")):
         row = next(line for line in out.splitlines() if line.strip().startswith(f"{label} (>"))
         assert [int(x) for x in row.split(")")[-1].split()] == counts.counts[name].tolist()
+
+
+def test_findings_prints_and_draws_the_suitable_region(rivetplan, capsys, tmp_path):
+    png = tmp_path / "region.png"
+    assert rivetplan(["map", "findings", "--moves", "2", "--region-step-m", "0.2",
+                      "--region-png", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "(iv) Suitable region" in out and "extent: x [" in out and "section y = +0.00 m" in out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

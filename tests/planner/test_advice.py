@@ -206,3 +206,28 @@ def test_a_pattern_on_a_resonance_gets_the_plan_warning():
     assert resonance_warnings(["a"], [fn], float(fn[1]) * 1.04)  # 4 % from mode 2: warned
     assert resonance_warnings(["a"], [fn], off_rate) == ()
 
+
+
+# -- the suitable region of the front workspace -------------------------------------------------
+def test_suitable_region_classes_match_an_exact_search_over_every_branch():
+    from dynamics.kinematics import ik_all
+    from planner.advice.workspace import suitable_region
+    from planner.suitability import CLASSES
+
+    region = suitable_region(ROBOT, default_map(), step_m=0.2)
+    assert region.cls.shape == (6, 11, 11)
+    th = Thresholds()
+    rng = np.random.default_rng(1)
+    idx = np.argwhere(region.cls < 3)
+    for i, j, k in idx[rng.choice(len(idx), 25, replace=False)]:
+        p = np.array([region.x[i], region.y[j], region.z[k]])
+        sol = ik_all(ROBOT, p)
+        ok = sol.reachable[0] & np.all((sol.q[0] >= ROBOT.joint_min) &
+                                       (sol.q[0] <= ROBOT.joint_max), axis=1)
+        tips = impact_response(ROBOT, sol.q[0][ok], Gun(), [1.0, 0.0, 0.0]).peak_tip_deflection
+        # the map prunes branches only far (50 %) above the best: the best is always kept
+        assert CLASSES[region.cls[i, j, k]] == th.classify(float(tips.min()))
+        assert region.peak_tip_m[i, j, k] == pytest.approx(tips.min(), rel=1e-12)
+    ext = region.extent()
+    assert ext["n_suitable"] == int((region.cls == 0).sum()) > 0
+    assert ext["n_reachable"] + ext["counts"]["unreachable"] == region.cls.size
