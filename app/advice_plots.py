@@ -2,7 +2,8 @@
 
 - `placement_png`: the screening objective over two axes of the search region (each cell the
   best over the other axes; grey where every candidate leaves a hole unreachable), the best
-  confirmed frame marked;
+  confirmed frame and the pattern's own marked with their confirmed objective (which adds the
+  firing waits to the cycle, so it is larger than the screening's);
 - `blow_rate_png`: peak tip deflection against the blow rate, the pattern's worst and the
   worst holes', the requested and the best rate marked;
 - `region_png`: the suitable region of the front workspace, an x-z and an x-y section.
@@ -51,15 +52,16 @@ def placement_png(advice, x_axis: str = "x", y_axis: str = "z") -> bytes:
     ax.set_facecolor("0.8")
     xs, ys = _axis_values(advice.region, i), _axis_values(advice.region, j)
     mesh = ax.pcolormesh(xs, ys, masked.T, shading="nearest", cmap="viridis_r")
-    fig.colorbar(mesh, ax=ax, label="objective J (lower is better)")
+    fig.colorbar(mesh, ax=ax, label="screening objective J (map; cycle without the firing "
+                                    "waits)")
     b = advice.best.frame
     ax.plot(_frame_value(b, i), _frame_value(b, j), marker="*", color="red", markersize=16,
             markeredgecolor="white", linestyle="none",
-            label=f"best (J = {advice.best.objective:.3f})")
+            label=f"best (confirmed J = {advice.best.objective:.3f})")
     c = advice.current.frame
     ax.plot(_frame_value(c, i), _frame_value(c, j), marker="o", color="white",
             markeredgecolor="black", linestyle="none",
-            label=f"pattern's frame (J = {advice.current.objective:.3f}, "
+            label=f"pattern's frame (confirmed J = {advice.current.objective:.3f}, "
                   f"{advice.current.n_unreachable} unreachable)")
     ax.set_xlabel(AXIS_LABELS[x_axis])
     ax.set_ylabel(AXIS_LABELS[y_axis])
