@@ -19,8 +19,6 @@ from planner.advice.placement import DEFAULT_CONFIRM, advise_placement
 from planner.advice.region import AXES, DEFAULT_COUNTS, DEFAULT_HIGH, DEFAULT_LOW, SearchRegion
 from planner.pattern import read_pattern
 
-MAX_CANDIDATES = 5000  # as the service's default RIVETPLAN_MAX_CANDIDATES
-
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("advise", help="advice: panel placement, blow rate")
@@ -43,7 +41,9 @@ def register(subparsers) -> None:
                        help="grid steps [m, m, m, deg] instead of counts")
     p.add_argument("--confirm", type=int, default=DEFAULT_CONFIRM,
                    help="first candidates confirmed with the exact response (default 5)")
-    p.add_argument("--max-candidates", type=int, default=MAX_CANDIDATES)
+    p.add_argument("--max-candidates", type=int, default=None,
+                   help="more candidate frames are refused (default RIVETPLAN_MAX_CANDIDATES, "
+                        "5000)")
     p.add_argument("--png", type=Path, help="write the objective's heat map here")
     p.add_argument("--axes", nargs=2, choices=AXES, default=["x", "z"],
                    help="the heat map's axes (default x z)")
@@ -83,13 +83,15 @@ def _candidate_line(label: str, c) -> str:
 
 
 def run_placement(args) -> int:
+    from app.config import Settings
     from app.schemas import placement_to_dict
     from dynamics.vibration_map import default_map
 
     pattern = read_pattern(args.pattern, unit=args.unit)
     region = _region(args)
+    limit = args.max_candidates or Settings().max_candidates
     advice = advise_placement(paper_robot(), pattern, region, default_map(),
-                              n_confirm=args.confirm, max_candidates=args.max_candidates)
+                              n_confirm=args.confirm, max_candidates=limit)
     print(f"{advice.n_candidates} candidate frames x {advice.n_holes} holes, "
           f"{advice.screening} screening, {advice.timings['total_s']:.2f} s")
     print(f"rule: {advice.rule}")
