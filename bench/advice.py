@@ -50,6 +50,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--timing", default="ocp")
+    ap.add_argument("--time-limit-s", type=float, default=600.0,
+                    help="each full plan's time limit (default 600 s: a bench, not a service)")
     args = ap.parse_args()
     robot, vmap = paper_robot(), default_map()
     pattern = pattern_from_dict(json.loads((EXAMPLES / "flat_panel.json").read_text()))
@@ -71,7 +73,7 @@ def main() -> None:
     print(f"  throughput {advice.n_candidates / statistics.median(walls):.0f} frames/s, "
           f"{n / statistics.median(walls):,.0f} frame-holes/s")
 
-    opts = PlanOptions(timing=args.timing)
+    opts = PlanOptions(timing=args.timing, time_limit_s=args.time_limit_s)
     before = plan(PlanRequest.for_robot(robot, pattern, options=opts), robot, vmap)
     after = plan(PlanRequest.for_robot(robot, replace(pattern, frame=advice.best.frame),
                                        options=opts), robot, vmap)

@@ -100,16 +100,20 @@ def test_placement_beats_the_pattern_frame_on_the_flat_example():
     assert sum(advice.best.holes_per_class.values()) == len(pattern)
 
 
-def test_the_confirmed_cycle_estimate_is_near_the_planned_cycle():
-    # the estimate: blows + the ordering's move times + the carried ringing's waits; the plan
-    # (OCP) adds each move's own vibration and cancels part of the ringing
+def test_the_confirmed_cycle_estimate_brackets_the_planned_cycle():
+    # blows + the ordering's time-optimal moves is a floor of the plan (no move beats them, no
+    # dwell is shorter than its blows; <= 20 holes: Held-Karp, the plan's very order); the
+    # waits of the carried ringing without the OCP's cancelling make a ceiling, up to the
+    # moves' own vibration (5 %)
     pattern = _panel()
     region = SearchRegion((0.7, 0, 0, 0), (0.7, 0, 0, 0), (1, 1, 1, 1))
     est = advise_placement(ROBOT, pattern, region, default_map(), n_confirm=1).best
     res = plan(PlanRequest.for_robot(ROBOT, pattern), ROBOT, default_map())
     assert res.summary.n_planned == est.n_riveted == len(pattern)
-    assert est.cycle_estimate_s == pytest.approx(res.summary.cycle_time_s, rel=0.05)
-    assert est.settle_time_s > 0
+    floor = est.blow_time_s + est.move_time_s
+    assert floor * (1 - 1e-9) <= res.summary.cycle_time_s <= est.cycle_estimate_s * 1.05
+    assert est.settle_time_s > 0 and est.cycle_estimate_s == pytest.approx(
+        floor + est.settle_time_s)
 
 
 def test_exact_screening_without_a_map_agrees_with_the_map_ranking_rule():
