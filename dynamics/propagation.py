@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynamics.kinematics import _as_poses, jacobian
+from dynamics.kinematics import _as_poses
 from dynamics.modal import generalized_modes
-from dynamics.rigid_body import mass_matrix
+from dynamics.rigid_body import mass_and_jacobian
 from dynamics.robot import RobotModel
 
 DQ_PIECE_RAD = 0.01  # [rad] largest joint turn in one frozen piece (bench/propagation.py)
@@ -63,10 +63,10 @@ def pose_modes(robot: RobotModel, q, stiffness=None) -> PoseModes:
     """PoseModes at poses q, shape (n, 3), [rad]; `stiffness` (3,) [N m/rad] overrides the
     robot's (a model drawn from an uncertainty band)."""
     q = np.atleast_2d(_as_poses(q))
-    mass = mass_matrix(robot, q)
+    mass, jac = mass_and_jacobian(robot, q)
     k = robot.stiffness if stiffness is None else np.asarray(stiffness, dtype=float)
     modes = generalized_modes(mass, k)
-    return PoseModes(modes.omega, modes.shapes, mass, jacobian(robot, q))
+    return PoseModes(modes.omega, modes.shapes, mass, jac)
 
 
 def _segment_integral(lam, h, u0, u1):

@@ -96,3 +96,13 @@ def test_recoil_pushes_the_tool_point_back_against_the_gun():
     d1, v1 = impact_end_state(ROBOT, q[None], gun, e)
     d2, v2 = impact_end_state(ROBOT, q[None], gun, -e)
     np.testing.assert_allclose(d1, -d2, rtol=1e-12, atol=0)
+
+
+def test_mapped_mass_and_jacobian_equal_the_numpy_ones():
+    from dynamics.kinematics import jacobian as np_jacobian  # noqa: PLC0415
+    from dynamics.rigid_body import mass_and_jacobian, mass_matrix  # noqa: PLC0415
+
+    q = np.random.default_rng(2).uniform(-2.5, 2.5, size=(9, 3))
+    mass, jac = mass_and_jacobian(ROBOT, q)
+    np.testing.assert_allclose(mass, mass_matrix(ROBOT, q), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(jac, np_jacobian(ROBOT, q), rtol=1e-12, atol=1e-12)
