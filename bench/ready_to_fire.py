@@ -8,7 +8,9 @@ timed by five methods:
   its jerk filter;
 - peer (a) ``ruckig_wait``: ruckig at the full limits, then wait until the residual tip
   amplitude has decayed below the tolerance;
-- peer (b) ``zvd``: ruckig shaped by a ZVD input shaper tuned to the first mode at the target;
+- peer (b) input shapers on ruckig, each at a standard tuning: ``zvd`` (ZVD on mode 1),
+  ``zvd_mean`` (ZVD at the mean of modes 1 and 2, which sit close together), ``zvd_two`` (ZVD
+  on mode 1 and on mode 2 in series), ``ei`` and ``ei_mean`` (the extra-insensitive shaper);
 - peer (c) ``ruckig_jerk``: ruckig with its jerk limit lowered per move just far enough that the
   residual is within the tolerance on arrival.
 
@@ -29,7 +31,15 @@ The moves, seeded (`hole_moves`):
 - 30 random reachable pairs: two random points of the reachable space in front of the robot
   (x in [0.45, 0.95] m, |y| <= 0.5 m, |z| <= 0.5 m, inside the reach), front_up branch.
 
-Usage: ``python bench/ready_to_fire.py [--moves 200] [--seed 20240613] [--repeat 1]``
+A further class, ``ringing`` (``--ringing 60``): neighbour steps that start in the ringing the
+default gun's 20 blows leave at the hole they leave (the moves of a real plan). Then every
+method's emitted moves are scored again, the motion fixed, under models whose natural
+frequencies are off by +-1, 2, 5 and 10 % (every stiffness scaled by (1 + e)^2) and whose
+damping ratio is 0.01 or 0.04 (the ringing then also from that model): the median
+ready-to-fire per model and class, and the OCP against the best robust peer at each.
+
+Usage: ``python bench/ready_to_fire.py [--moves 200] [--seed 20240613] [--repeat 1]
+[--ringing 60] [--no-robustness]``
 """
 
 from __future__ import annotations
@@ -37,14 +47,19 @@ from __future__ import annotations
 import argparse
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from dynamics.errors import RivetplanError
+from dynamics.impact import Gun
 from dynamics.kinematics import ik_all
+from dynamics.propagation import motion_vibration
+from dynamics.response import impact_end_state, target_modes
 from dynamics.robot import RobotModel, paper_robot
 from planner.motion import OcpBackend, ToppraBackend, plan_move
+from planner.motion.move import arrival_from_state
 from planner.motion.request import MoveRequest
 from planner.motion.ruckig_backend import RuckigBackend
 from planner.motion.shaping import JerkTunedRuckigBackend, ZvdBackend
@@ -119,21 +134,56 @@ METHODS = (
     ("toppra", lambda: ToppraBackend()),
     ("ruckig_wait", lambda: RuckigBackend()),
     ("zvd", lambda: ZvdBackend()),
+    ("zvd_mean", lambda: ZvdBackend(kind="zvd_mean")),
+    ("zvd_two", lambda: ZvdBackend(kind="zvd_two")),
+    ("ei", lambda: ZvdBackend(kind="ei")),
+    ("ei_mean", lambda: ZvdBackend(kind="ei_mean")),
     ("ruckig_jerk", lambda: JerkTunedRuckigBackend()),
 )
-PEERS = (("a", "ruckig_wait"), ("b", "zvd"), ("c", "ruckig_jerk"))
+PEERS = (("a", "ruckig_wait"), ("b1", "zvd"), ("b2", "zvd_mean"), ("b3", "zvd_two"),
+         ("b4", "ei"), ("b5", "ei_mean"), ("c", "ruckig_jerk"))
+ROBUST_PEERS = ("zvd", "zvd_mean", "zvd_two", "ei", "ei_mean", "ruckig_jerk")
+# model errors the emitted moves are scored under (the motion fixed): natural frequency
+# error (every stiffness scaled by (1 + e)^2) and damping ratio
+ERRORS = ((0.0, None), (0.01, None), (-0.01, None), (0.02, None), (-0.02, None),
+          (0.05, None), (-0.05, None), (0.10, None), (-0.10, None), (0.0, 0.01), (0.0, 0.04))
 
 
-def run(n_moves: int, seed: int, repeat: int = 1):
+def ringing_state(robot: RobotModel, q) -> np.ndarray:
+    """The ringing the default gun's 20 blows leave at pose q (3,): (d, d') (6,)."""
+    d, dd = impact_end_state(robot, np.asarray(q)[None], Gun(), Gun().push_direction())
+    return np.r_[d[0], dd[0]]
+
+
+def ready_under(robot: RobotModel, move, freq_err: float, zeta, ringing: bool) -> float:
+    """Ready-to-fire time [s] of the emitted move under a model with its natural frequencies
+    off by freq_err (relative) and damping ratio zeta (None: the nominal): the ringing it
+    starts in and its arrival both from that model."""
+    zeta = move.request.options.zeta if zeta is None else zeta
+    stiff = robot.stiffness * (1.0 + freq_err) ** 2
+    true = replace(robot, stiffness=stiff)
+    x0 = ringing_state(true, move.request.current_q) if ringing else np.zeros(6)
+    vib = motion_vibration(true, zeta, move.profile, x0)
+    tm = target_modes(true, move.request.target_q)
+    res = arrival_from_state(tm, zeta, vib.final, vib.transition)
+    return move.duration + res.settle_time(TOLERANCE_M)
+
+
+def run(n_moves: int, seed: int, repeat: int = 1, ringing: int = 0):
     robot = paper_robot()
     moves, source = hole_moves(robot, n_moves, seed)
+    if ringing:  # neighbour steps from the ringing of the blows at the hole they leave
+        extra, _ = hole_moves(robot, int(round(ringing / CLASSES[0][1])), seed + 1)
+        moves += [("ringing", q0, q1) for cls, q0, q1 in extra if cls == "neighbour"]
     backends = {name: make() for name, make in METHODS}
     # build caches outside the timing (every OCP solver variant, toppra's import)
     backends["ocp"].prepare(robot)
     warm = MoveRequest(robot, moves[0][1], moves[0][2])
     for b in backends.values():
         plan_move(warm, b)
-    requests = [MoveRequest(robot, q0, q1) for _, q0, q1 in moves]
+    requests = [MoveRequest(robot, q0, q1,
+                            current_state=ringing_state(robot, q0) if cls == "ringing" else None)
+                for cls, q0, q1 in moves]
     rows = {name: [] for name in backends}
     for name, backend in backends.items():  # one method at a time over every move
         for req in requests:
@@ -144,8 +194,37 @@ def run(n_moves: int, seed: int, repeat: int = 1):
                 walls.append(time.perf_counter() - t0)
             wall = min(walls)
             rows[name].append((move.duration, move.residual.tip_amplitude,
-                               move.ready_time(TOLERANCE_M), wall, move.status))
+                               move.ready_time(TOLERANCE_M), wall, move.status, move))
     return moves, source, {k: np.array([r[:4] for r in v]) for k, v in rows.items()}, rows
+
+
+def robustness(moves, rows) -> None:
+    """Median ready-to-fire per method when the model the moves meet is not the one they were
+    planned in (the motion fixed), per class of move."""
+    robot = paper_robot()
+    classes = np.array([m[0] for m in moves])
+    for cls in ("all", *sorted(set(classes))):
+        sel = np.ones(len(moves), bool) if cls == "all" else classes == cls
+        print(f"robustness ({cls}, {sel.sum()} moves): median ready-to-fire [s] per model")
+        head = "  ".join(f"{_err_name(e, z):>9}" for e, z in ERRORS)
+        print(f"  {'method':<12} {head}")
+        table = {}
+        for name, rs in rows.items():
+            if name == "toppra":
+                continue
+            vals = [np.median([ready_under(robot, r[5], e, z, m[0] == "ringing")
+                               for r, m, k in zip(rs, moves, sel, strict=True) if k])
+                    for e, z in ERRORS]
+            table[name] = vals
+            print(f"  {name:<12} " + "  ".join(f"{v:9.3f}" for v in vals))
+        for j, (e, z) in enumerate(ERRORS):
+            best = min(ROBUST_PEERS, key=lambda n, j=j: table[n][j])
+            print(f"  ocp / best robust peer ({best}) at {_err_name(e, z)}: "
+                  f"{table['ocp'][j] / table[best][j]:.3f}")
+
+
+def _err_name(e: float, z) -> str:
+    return f"zeta {z:g}" if z is not None else ("nominal" if e == 0 else f"f {e:+.0%}")
 
 
 def report(moves, source, stats, rows, repeat: int = 1) -> None:
@@ -158,12 +237,12 @@ def report(moves, source, stats, rows, repeat: int = 1) -> None:
     for name, m in med.items():
         print(f"{name:<12} {m[0]:9.4f} {m[1] * 1e3:14.4f} {m[2]:10.4f} {m[3] * 1e3:11.2f}")
     o = med["ocp"]
-    better = min(med["zvd"][2], med["ruckig_jerk"][2])
+    better = min(med[n][2] for n in ROBUST_PEERS)
     for tag, peer in PEERS:
         p = med[peer]
         print(f"ocp vs ({tag}) {peer}: ready-to-fire {o[2] / p[2]:.3f}, move time "
               f"{o[0] / p[0]:.3f}, residual {o[1] / p[1]:.3g}, solve time {o[3] / p[3]:.3g}")
-    print(f"ocp vs better of (b), (c): ready-to-fire {o[2] / better:.3f}")
+    print(f"ocp vs the best of the shapers and (c): ready-to-fire {o[2] / better:.3f}")
     print(f"ocp median solve time: {o[3] * 1e3:.2f} ms per move (wall, Python); "
           f"90th percentile {np.percentile(stats['ocp'][:, 3], 90) * 1e3:.2f} ms, "
           f"max {stats['ocp'][:, 3].max() * 1e3:.2f} ms")
@@ -186,9 +265,16 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1,
                         help="plan every move this many times, report the fastest wall time "
                              "(filters out other processes on a shared machine)")
+    parser.add_argument("--ringing", type=int, default=60,
+                        help="extra neighbour steps that start in a blow train's ringing")
+    parser.add_argument("--no-robustness", action="store_true",
+                        help="skip the scoring under frequency and damping errors")
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR)
-    report(*run(args.moves, args.seed, args.repeat), repeat=args.repeat)
+    moves, source, stats, rows = run(args.moves, args.seed, args.repeat, args.ringing)
+    report(moves, source, stats, rows, repeat=args.repeat)
+    if not args.no_robustness:
+        robustness(moves, rows)
 
 
 if __name__ == "__main__":

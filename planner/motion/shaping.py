@@ -23,9 +23,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynamics.response import motion_response, target_modes
+from dynamics.response import target_modes
 from planner.motion.base import check_static, finish, infeasible
-from planner.motion.move import Move, Profile, merge_knots, profile_from_function
+from planner.motion.move import (
+    Move,
+    Profile,
+    fast_target_modes,
+    merge_knots,
+    profile_from_function,
+    residual_of,
+)
 from planner.motion.request import MoveRequest
 from planner.motion.ruckig_backend import ruckig_profile, torque_time_scale
 from planner.validate import validate_trajectory
@@ -37,6 +44,44 @@ def zvd_impulses(omega: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
     td = 2.0 * math.pi / (omega * math.sqrt(1.0 - zeta**2))
     amp = np.array([1.0, 2.0 * k, k * k]) / (1.0 + k) ** 2
     return np.array([0.0, td / 2.0, td]), amp
+
+
+def ei_impulses(omega: float, zeta: float, v: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Extra-insensitive (EI) shaper for one mode, vibration limit v (5 %): (times [s] (3,),
+    amplitudes (3,), summing to 1); Singer and Seering's three-impulse form, its impulse
+    times at half periods of the damped mode."""
+    td = 2.0 * math.pi / (omega * math.sqrt(1.0 - zeta**2))
+    amp = np.array([(1.0 + v) / 4.0, (1.0 - v) / 2.0, (1.0 + v) / 4.0])
+    return np.array([0.0, td / 2.0, td]), amp
+
+
+def convolve(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]):
+    """Two shapers in series (a two-mode shaper): every impulse pair, times added, amplitudes
+    multiplied."""
+    times = (a[0][:, None] + b[0][None, :]).ravel()
+    amps = (a[1][:, None] * b[1][None, :]).ravel()
+    return times, amps
+
+
+SHAPERS = ("zvd", "zvd_mean", "zvd_two", "ei", "ei_mean")
+
+
+def shaper(kind: str, omega: np.ndarray, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+    """The impulses of a shaper tuned to the target's modes omega (3,) [rad/s]: "zvd" (mode 1),
+    "zvd_mean" (the mean of modes 1 and 2, which sit close together), "zvd_two" (ZVD on mode
+    1 and ZVD on mode 2 in series), "ei" (mode 1), "ei_mean" (mean of modes 1 and 2)."""
+    w1, w2 = float(omega[0]), float(omega[1])
+    if kind == "zvd":
+        return zvd_impulses(w1, zeta)
+    if kind == "zvd_mean":
+        return zvd_impulses(0.5 * (w1 + w2), zeta)
+    if kind == "zvd_two":
+        return convolve(zvd_impulses(w1, zeta), zvd_impulses(w2, zeta))
+    if kind == "ei":
+        return ei_impulses(w1, zeta)
+    if kind == "ei_mean":
+        return ei_impulses(0.5 * (w1 + w2), zeta)
+    raise ValueError(f"unknown shaper {kind!r}; one of {SHAPERS}")
 
 
 def shaped(profile: Profile, times: np.ndarray, amplitudes: np.ndarray) -> Profile:
@@ -57,10 +102,12 @@ def shaped(profile: Profile, times: np.ndarray, amplitudes: np.ndarray) -> Profi
 
 @dataclass(frozen=True)
 class ZvdBackend:
-    """ruckig + ZVD input shaping on the first mode at the target pose (peer (b))."""
+    """ruckig + input shaping tuned to the target pose's modes (peer (b)); `kind` one of
+    SHAPERS (default ZVD on the first mode)."""
 
     name: str = "zvd"
     max_tries: int = 40
+    kind: str = "zvd"
 
     def plan(self, request: MoveRequest) -> Move:
         started = time.perf_counter()
@@ -69,7 +116,7 @@ class ZvdBackend:
         base = ruckig_profile(request.current_q, request.target_q, lim.velocity,
                               lim.acceleration, lim.jerk)
         tm = target_modes(request.robot, request.target_q)
-        times, amp = zvd_impulses(float(tm.omega[0]), request.options.zeta)
+        times, amp = shaper(self.kind, tm.omega, request.options.zeta)
         if base.duration == 0:
             return finish(request, base, self.name, "shaped", started)
         k = 1.0
@@ -96,14 +143,14 @@ class JerkTunedRuckigBackend:
     tolerance (peer (c))."""
 
     name: str = "ruckig_jerk"
-    step: float = 0.9
+    step: float = 0.98  # fine: the low-residual windows in the jerk scale are narrow
     min_scale: float = 1e-3
     bisections: int = 12
 
     def plan(self, request: MoveRequest) -> Move:
         started = time.perf_counter()
         check_static(request, self.name)
-        tm = target_modes(request.robot, request.target_q)
+        tm = fast_target_modes(request.robot, request.target_q)
         tol = request.options.settle_tolerance_m
 
         lim = request.limits
@@ -117,8 +164,8 @@ class JerkTunedRuckigBackend:
                 if not math.isfinite(k):
                     raise infeasible(request, self.name, "gravity alone breaks a torque limit")
                 prof = prof.time_scaled(k) if k > 1.0 else prof
-            res = motion_response(tm, request.options.zeta, prof.knots, prof.qdd)
-            return prof, res.tip_amplitude
+            # the model of record from the departure state (the ringing it starts in)
+            return prof, residual_of(request, prof, tm).tip_amplitude
 
         for _ in range(2):  # first without torque scaling (cheap); again with it if needed
             scale, prof = self._search(candidate, tol, request)

@@ -8,9 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from dynamics.response import target_modes
+from dynamics.response import motion_response, target_modes
 from planner.motion import JerkTunedRuckigBackend, MoveRequest, ZvdBackend
-from planner.motion.move import residual_of
 from planner.motion.ruckig_backend import ruckig_profile
 from planner.motion.shaping import shaped, zvd_impulses
 from planner.validate import validate_move
@@ -52,9 +51,16 @@ def test_zvd_cancels_the_first_mode():
         times, _ = zvd_impulses(float(tm.omega[0]), req.options.zeta)
         k = move.info["time_scale"]
         assert move.duration == pytest.approx(k * raw.duration + times[-1], rel=1e-12)
-        base = residual_of(req, raw.time_scaled(k))
-        assert move.residual.amplitudes[0] <= 1e-6 * base.amplitudes[0]
-        assert move.residual.amplitudes[0] < 1e-3 * move.residual.amplitudes[1:].max()
+        # ZVD is designed in the modes frozen at the target: there it cancels mode 1 exactly
+        # (under the model of record, modes following q(t), only approximately)
+        base = motion_response(tm, req.options.zeta, *_kq(raw.time_scaled(k)))
+        frozen = motion_response(tm, req.options.zeta, *_kq(move.profile))
+        assert frozen.amplitudes[0] <= 1e-6 * base.amplitudes[0]
+        assert frozen.amplitudes[0] < 1e-3 * frozen.amplitudes[1:].max()
+
+
+def _kq(profile):
+    return profile.knots, profile.qdd
 
 
 def test_jerk_tuned_ruckig_arrives_settled():
@@ -74,3 +80,28 @@ def test_peers_on_a_torque_heavy_move_hold_the_limits():
     req = MoveRequest(ROBOT, np.array([0.0, 0.6, -0.2]), np.array([0.6, -0.9, 0.3]))
     for backend in (ZvdBackend(), JerkTunedRuckigBackend()):
         assert_valid([backend.plan(req)])
+
+
+@pytest.mark.parametrize(("kind", "modes", "limit"), [("zvd_two", (0, 1), 1e-6),
+                                                      ("ei", (0,), 0.08)])
+def test_two_mode_zvd_and_ei_shapers(kind, modes, limit):
+    """In the modes frozen at the target: ZVD on modes 1 and 2 in series cancels both; EI
+    leaves at most about its 5 % design limit of mode 1 (damped, so a little more)."""
+    from planner.motion.shaping import shaper  # noqa: PLC0415
+
+    for req in random_requests(30, seed=22)[:6]:
+        if not np.any(req.distance):
+            continue
+        tm = target_modes(ROBOT, req.target_q)
+        times, amp = shaper(kind, tm.omega, req.options.zeta)
+        assert amp.sum() == pytest.approx(1.0, rel=1e-12)
+        move = ZvdBackend(kind=kind).plan(req)
+        assert_valid([move])
+        k = move.info["time_scale"]
+        lim = req.limits
+        raw = ruckig_profile(req.current_q, req.target_q, lim.velocity, lim.acceleration,
+                             lim.jerk).time_scaled(k)
+        base = motion_response(tm, req.options.zeta, *_kq(raw))
+        frozen = motion_response(tm, req.options.zeta, *_kq(move.profile))
+        for i in modes:
+            assert frozen.amplitudes[i] <= limit * base.amplitudes[i]
