@@ -99,6 +99,14 @@ class Limits(_In):
     torque: Vec3 | None = Field(None, description="rigid-body torque [N m]")
 
 
+class RobustBand(_In):
+    stiffness_rel: float = Field(0.05, ge=0.0, lt=0.9,
+                                 description="each joint's stiffness within (1 +- this) of the "
+                                             "model's")
+    zeta_min: float = Field(0.015, ge=0.0, lt=1.0, description="lowest modal damping ratio")
+    zeta_max: float = Field(0.03, ge=0.0, lt=1.0, description="highest modal damping ratio")
+
+
 class PlanOptions(_In):
     ordering: Literal[ORDERINGS] = _OPTIONS.ordering  # type: ignore[valid-type]
     timing: Literal[TIMINGS] = _OPTIONS.timing  # type: ignore[valid-type]
@@ -116,6 +124,9 @@ class PlanOptions(_In):
     settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m,
                                       description="residual tip amplitude at which the gun "
                                                   "fires [m]")
+    robust: RobustBand | None = Field(None, description="an uncertainty band of the arm: each "
+                                      "hole fires when the band's worst case (its corners) is "
+                                      "below the tolerance")
     cancel_ringing: bool = Field(_OPTIONS.cancel_ringing,
                                  description="each move starts in the ringing the last rivet "
                                              "left and cancels it on the way (ocp); false: "

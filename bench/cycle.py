@@ -6,7 +6,8 @@ acceleration and jerk limits only) between the poses each plan rivets at. Method
   ocp        -- the default: every move starts in the ringing the last rivet left and cancels it
   ocp_rest   -- the first round's OCP: moves planned from rest, the ringing waited out
   ruckig     -- ruckig's time-optimal moves + wait
-  zvd        -- ruckig shaped by a ZVD shaper + wait
+  zvd        -- ruckig shaped by a ZVD shaper (mode 1) + wait
+  zvd_two    -- ruckig shaped by ZVD on modes 1 and 2 in series + wait
   ruckig_jerk-- ruckig with the jerk limit tuned per move + wait
 Usage: python bench/cycle.py [--patterns grid100,curved,flat] [--methods ...]
 """
@@ -34,6 +35,7 @@ METHODS = {
     "ocp_rest": {"timing": "ocp", "cancel_ringing": False},
     "ruckig": {"timing": "ruckig"},
     "zvd": {"timing": "zvd"},
+    "zvd_two": {"timing": "zvd_two"},
     "ruckig_jerk": {"timing": "ruckig_jerk"},
 }
 

@@ -251,3 +251,30 @@ def modal_amplitudes(modes: PoseModes, zeta: float, x) -> np.ndarray:
 def tip_envelope(modes: PoseModes, zeta: float, x) -> np.ndarray:
     """MODEL.md's residual tip amplitude sum_i |J phi_i| a_i of states x (n, 6), [m], (n,)."""
     return (modes.mode_tip * modal_amplitudes(modes, zeta, x)).sum(axis=-1)
+
+
+def final_states_over_models(robot: RobotModel, zetas, stiffnesses, profile, x0s,
+                             dq_piece: float = DQ_PIECE_RAD) -> np.ndarray:
+    """`motion_vibration(...).final` of one motion under K models at once (the motion fixed):
+    zetas (K,), stiffnesses (K, 3) [N m/rad], x0s (K, 6) -> (K, 6)."""
+    zetas = np.asarray(zetas, dtype=float)
+    stiffnesses = np.asarray(stiffnesses, dtype=float)
+    x = np.array(x0s, dtype=float)
+    knots = np.asarray(profile.knots, dtype=float)
+    if knots.size < 2 or knots[-1] <= knots[0]:
+        return x
+    t = refine_knots(knots, profile.evaluate(knots)[0], dq_piece)
+    qdd = profile.evaluate(t)[2]
+    mid = 0.5 * (t[:-1] + t[1:])
+    mass, jac = mass_and_jacobian(robot, profile.evaluate(mid)[0])
+    trs = []
+    for k_model, z in zip(stiffnesses, zetas, strict=True):
+        m = generalized_modes(mass, k_model)
+        trs.append(piece_transitions(PoseModes(m.omega, m.shapes, mass, jac), float(z),
+                                     np.diff(t)))
+    a = np.stack([tr.a for tr in trs], axis=1)  # (P, K, 6, 6)
+    forced = np.stack([np.einsum("mij,mj->mi", tr.b, qdd[:-1])
+                       + np.einsum("mij,mj->mi", tr.c, qdd[1:]) for tr in trs], axis=1)
+    for p in range(a.shape[0]):
+        x = np.einsum("kij,kj->ki", a[p], x) + forced[p]
+    return x

@@ -35,6 +35,7 @@ from dynamics.response import (
 )
 from dynamics.rigid_body import gravity, inverse_dynamics
 from dynamics.robot import RobotModel
+from planner.band import replay
 from planner.errors import InfeasibleMotionError, PlanTimeoutError, UnreachableError
 from planner.motion import plan_move
 from planner.motion.request import MoveOptions, MoveRequest
@@ -263,6 +264,13 @@ def plan(
                 moves[k] = m
             replanned += len(late)
             chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
+        if opts.robust is not None:  # fire when the band's worst case is below tolerance
+            zetas, stiff = opts.robust.corners(robot, gun.damping_ratio)
+            worst = replay(robot, moves, np.array(configs),
+                           np.array([v.push_direction for v in seq]), gun, zetas, stiff,
+                           opts.settle_tolerance_m)
+            chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m,
+                                  waits=worst.settle_s)
     except InfeasibleMotionError as exc:
         raise InfeasibleMotionError(
             f"a move cannot hold the limits: {exc.message}",
@@ -340,10 +348,11 @@ class SettleChain:
     settle_s: list
 
 
-def _settle_chain(moves, targets, ringing, gun, tolerance) -> SettleChain:
+def _settle_chain(moves, targets, ringing, gun, tolerance, waits=None) -> SettleChain:
     """Carry (d, d') leg to leg: each move's arrival from the state it truly starts in (its
     planned arrival mapped through its transition), the wait until the envelope is below the
-    tolerance, the dwell's free decay plus the blows' ringing."""
+    tolerance (or the given waits (holes,) [s]), the dwell's free decay plus the blows'
+    ringing."""
     zeta = gun.damping_ratio
     x = np.zeros(6)
     departures, arrivals, settles = [], [], []
@@ -354,7 +363,7 @@ def _settle_chain(moves, targets, ringing, gun, tolerance) -> SettleChain:
         arrivals.append(arrival)
         if k >= len(ringing):  # the way back to the start
             break
-        settle = arrival.settle_time(tolerance)
+        settle = arrival.settle_time(tolerance) if waits is None else float(waits[k])
         if not math.isfinite(settle):
             raise InfeasibleMotionError(
                 f"the arm never settles at hole {k} with zero damping",

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from dynamics.robot import Limits, RobotModel
+from planner.band import Band
 from planner.errors import InvalidParameterError
 from planner.motion.request import DEFAULT_TOLERANCE_M, MoveOptions
 from planner.pattern import HolePattern
@@ -15,7 +16,7 @@ from planner.suitability import UNSUITABLE_ABOVE_M
 
 ORDERINGS = ("optimize", "as_given")
 TIMINGS = ("ocp", "ruckig", "toppra")
-PEER_TIMINGS = ("zvd", "ruckig_jerk")  # the shaped peers: for benchmarks, not in the API
+PEER_TIMINGS = ("zvd", "zvd_two", "ei_mean", "ruckig_jerk")  # the shaped peers: for benchmarks, not in the API
 # [s per E_tol]: the OCP's weight of the residual modal energy (planner.motion.request)
 DEFAULT_VIBRATION_WEIGHT = MoveOptions().vibration_weight_s
 SETTLE_TOLERANCE_M = DEFAULT_TOLERANCE_M  # [m] residual tip amplitude at which the gun fires
@@ -45,6 +46,9 @@ class PlanOptions:
     cancel_ringing : bool -- each move starts from the ringing the last rivet left and (OCP)
         cancels it on the way; False plans every move from rest (the first round's OCP: the
         ringing is then waited out), for comparison
+    robust : planner.band.Band or None -- an uncertainty band of the arm's stiffness and
+        damping: each hole fires when the band's worst case (its 16 corners and the nominal
+        model) is below the tolerance
     """
 
     ordering: str = "optimize"
@@ -57,8 +61,13 @@ class PlanOptions:
     return_to_start: bool = False
     settle_tolerance_m: float = SETTLE_TOLERANCE_M
     cancel_ringing: bool = True
+    robust: Band | None = None
 
     def __post_init__(self):
+        if isinstance(self.robust, dict):
+            object.__setattr__(self, "robust", Band(**self.robust))
+        if self.robust is not None and not isinstance(self.robust, Band):
+            _bad("robust", self.robust, "a band {stiffness_rel, zeta_min, zeta_max} or null")
         if self.ordering not in ORDERINGS:
             _bad("ordering", self.ordering, f"one of {list(ORDERINGS)}")
         if self.timing not in TIMINGS + PEER_TIMINGS:
@@ -79,7 +88,9 @@ class PlanOptions:
                 _bad(name, getattr(self, name), "> 0")
 
     def to_dict(self) -> dict:
-        return dict(vars(self))
+        d = dict(vars(self))
+        d["robust"] = None if self.robust is None else asdict(self.robust)
+        return d
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,6 +14,8 @@ them into worker processes (solver caches are rebuilt per process).
 
 from __future__ import annotations
 
+from functools import partial
+
 from planner.motion.base import Backend
 from planner.motion.move import Move, Profile
 from planner.motion.ocp import OcpBackend
@@ -43,6 +45,8 @@ BACKENDS = {
     "ruckig": RuckigBackend,
     "toppra": ToppraBackend,
     "zvd": ZvdBackend,
+    "zvd_two": partial(ZvdBackend, name="zvd_two", kind="zvd_two"),
+    "ei_mean": partial(ZvdBackend, name="ei_mean", kind="ei_mean"),
     "ruckig_jerk": JerkTunedRuckigBackend,
 }
 _DEFAULTS: dict[str, Backend] = {}
