@@ -16,7 +16,8 @@ from planner.suitability import UNSUITABLE_ABOVE_M
 
 ORDERINGS = ("optimize", "as_given")
 TIMINGS = ("ocp", "ruckig", "toppra")
-PEER_TIMINGS = ("zvd", "zvd_two", "ei_mean", "ruckig_jerk")  # the shaped peers: for benchmarks, not in the API
+# the shaped peers: for benchmarks, not in the API
+PEER_TIMINGS = ("zvd", "zvd_two", "ei_mean", "ruckig_jerk")
 # [s per E_tol]: the OCP's weight of the residual modal energy (planner.motion.request)
 DEFAULT_VIBRATION_WEIGHT = MoveOptions().vibration_weight_s
 SETTLE_TOLERANCE_M = DEFAULT_TOLERANCE_M  # [m] residual tip amplitude at which the gun fires
