@@ -87,3 +87,32 @@ def _assert_poses_agree(res):
         np.testing.assert_allclose(h.verdict.q, q_rivet, atol=1e-9)
         alts = dict(h.verdict.alternatives)
         np.testing.assert_allclose(alts[h.verdict.branch], q_rivet, atol=1e-9)
+
+
+def test_replay_reproduces_the_plan_and_robust_plans_fire_below_every_corner():
+    """The band's replay, given the nominal model, carries the plan's vibration exactly as
+    the plan did (fire times and cycle); a robust plan's waits put every corner model below
+    the tolerance at every first blow, and a nominal plan's do not."""
+    from planner.band import Band, replay  # noqa: PLC0415
+    from planner.trajectory import MoveSegment  # noqa: PLC0415
+
+    pattern = read_pattern("examples/curved_panel.json")
+    pattern = replace(pattern, holes=pattern.holes[:8])
+    band = Band()
+    results = {}
+    for name, robust in (("nominal", None), ("robust", band)):
+        res = plan(PlanRequest.for_robot(ROBOT, pattern,
+                                         options=PlanOptions(robust=robust)), ROBOT)
+        moves = [s.move for s in res.trajectory.segments if isinstance(s, MoveSegment)]
+        configs = np.array([h.verdict.q for h in res.holes])
+        dirs = np.array([h.verdict.push_direction for h in res.holes])
+        waits = np.array([h.fire_s - h.arrival_s for h in res.holes])
+        zetas, stiff = band.corners(ROBOT, pattern.gun.damping_ratio)
+        results[name] = replay(ROBOT, moves, configs, dirs, pattern.gun, zetas, stiff, TOL,
+                               waits)
+        if name == "nominal":
+            own = replay(ROBOT, moves, configs, dirs, pattern.gun, zetas[:1], stiff[:1], TOL)
+            np.testing.assert_allclose(own.settle_s, waits, atol=1e-9)
+            assert own.cycle_s == pytest.approx(res.summary.cycle_time_s, rel=1e-12)
+    assert np.all(results["robust"].envelope_at_fire <= TOL * (1 + 1e-6))
+    assert np.any(results["nominal"].envelope_at_fire > TOL)
