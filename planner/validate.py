@@ -38,7 +38,7 @@ RTOL = 1e-9
 MAX_STEP_S = 1e-3  # [s] uniform sampling step at most
 MIN_SAMPLES = 401
 REFINE_ABOVE = 0.9  # torque peaks above this fraction of the limit are refined between samples
-GOLDEN_STEPS = 64  # 0.618^64 ~ 4e-14 of the two-sample bracket
+REFINE_POINTS, REFINE_ROUNDS = 33, 6  # per peak and round: the bracket shrinks 16x a round
 KINDS = (
     "velocity",
     "acceleration",
@@ -254,9 +254,10 @@ def validate_trajectory(
 
 def _refine_torque_peaks(traj, robot, t, tau, limit):
     """Add the exact torque peaks between samples: every local maximum of |tau_j| / limit_j
-    above REFINE_ABOVE is searched (golden section, all at once) between its neighbouring
-    samples, where the torque is smooth, to ~1e-13 of the bracket: the check is then exact
-    between samples up to rounding, not up to the grid. -> (times, torques), sorted."""
+    above REFINE_ABOVE is searched between its neighbouring samples, where the torque is
+    smooth: REFINE_POINTS points across the bracket, all peaks in one batch, then again across
+    the best point's neighbours, REFINE_ROUNDS times (the bracket shrinks ~REFINE_POINTS / 2
+    times a round: 2 ms to ~1e-10 s). -> (times, torques), sorted."""
     ratio = np.abs(tau) / np.asarray(limit, dtype=float)
     if t.size < 3:
         return t, tau
@@ -266,23 +267,20 @@ def _refine_torque_peaks(traj, robot, t, tau, limit):
     if ks.size == 0:
         return t, tau
     ks = ks + 1
-    lo, hi = t[ks - 1].copy(), t[ks + 1].copy()
-    g = (math.sqrt(5.0) - 1.0) / 2.0
-
-    def f(x):
-        qq, vv, aa, _ = traj.evaluate(x)
-        return np.abs(inverse_dynamics(robot, qq, vv, aa)[np.arange(x.size), js])
-
-    for _ in range(GOLDEN_STEPS):  # each step keeps the sub-bracket holding the larger value
-        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
-        fa, fb = f(a), f(b)
-        left = fa > fb
-        hi = np.where(left, b, hi)
-        lo = np.where(left, lo, a)
-    best = 0.5 * (lo + hi)
-    qq, vv, aa, _ = traj.evaluate(best)
+    lo, hi = t[ks - 1], t[ks + 1]
+    frac = np.linspace(0.0, 1.0, REFINE_POINTS)
+    rows = np.arange(ks.size)
+    for _ in range(REFINE_ROUNDS):
+        grid = lo[:, None] + (hi - lo)[:, None] * frac[None, :]  # (peaks, points)
+        qq, vv, aa, _ = traj.evaluate(grid.ravel())
+        val = np.abs(inverse_dynamics(robot, qq, vv, aa)).reshape(ks.size, REFINE_POINTS, 3)
+        best = np.argmax(val[rows, :, js], axis=1)
+        lo = grid[rows, np.maximum(best - 1, 0)]
+        hi = grid[rows, np.minimum(best + 1, REFINE_POINTS - 1)]
+    found = grid[rows, best]
+    qq, vv, aa, _ = traj.evaluate(found)
     extra = inverse_dynamics(robot, qq, vv, aa)
-    t_all = np.concatenate([t, best])
+    t_all = np.concatenate([t, found])
     order = np.argsort(t_all, kind="stable")
     return t_all[order], np.concatenate([tau, extra])[order]
 

@@ -178,23 +178,18 @@ def _cdiv(a, b):
     return ((a[0] * b[0] + a[1] * b[1]) / den, (a[1] * b[0] - a[0] * b[1]) / den)
 
 
-def _phi12(xr, xi):
-    """phi1(x), phi2(x) for complex x = xr + i xi, as (re, im) pairs."""
-    ex = (ca.exp(xr) * ca.cos(xi), ca.exp(xr) * ca.sin(xi))
+def _interval_transition(xr, xi, h):
+    """E = e^x, alpha = h (phi1 - phi2), beta = h phi2 at x = lambda h = xr + i xi, as (re, im)
+    pairs, in closed form only: |x| = w h is at least ~1e-2 for the arm's modes (>= 60 rad/s)
+    on any move the NLP sees (the shortest, 1e-9 rad, lasts ~2.5 ms over 16 intervals), where
+    the closed form loses < 1e-10 to cancellation; the series branch doubled the cost of the
+    per-interval recursion (an SX if_else evaluates both branches)."""
+    e = ca.exp(xr)
+    ex = (e * ca.cos(xi), e * ca.sin(xi))
     x = (xr, xi)
-    exact1 = _cdiv((ex[0] - 1, ex[1]), x)
-    exact2 = _cdiv((ex[0] - 1 - xr, ex[1] - xi), _cmul(x, x))
-    p, s1, s2 = (1.0, 0.0), (0.0, 0.0), (0.0, 0.0)
-    fact1, fact2 = 1.0, 2.0
-    for k in range(6):  # phi1 = sum x^k / (k+1)!, phi2 = sum x^k / (k+2)!
-        s1 = (s1[0] + p[0] / fact1, s1[1] + p[1] / fact1)
-        s2 = (s2[0] + p[0] / fact2, s2[1] + p[1] / fact2)
-        p = _cmul(p, x)
-        fact1 *= k + 2
-        fact2 *= k + 3
-    small = xr**2 + xi**2 < SERIES_BELOW**2
-    pick = [ca.if_else(small, s, e) for s, e in zip(s1 + s2, exact1 + exact2, strict=True)]
-    return (pick[0], pick[1]), (pick[2], pick[3])
+    phi1 = _cdiv((ex[0] - 1, ex[1]), x)
+    phi2 = _cdiv((ex[0] - 1 - xr, ex[1] - xi), _cmul(x, x))
+    return ex, (h * (phi1[0] - phi2[0]), h * (phi1[1] - phi2[1])), (h * phi2[0], h * phi2[1])
 
 
 def _torque_function(robot: RobotModel):
@@ -270,11 +265,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
         etas, eta_ds = [], []
         for i in range(3):
             sig_i, wd_i = zeta * om_k[i], om_k[i] * root
-            p1, p2 = _phi12(-sig_i * h_phys, wd_i * h_phys)
-            alpha = (h_phys * (p1[0] - p2[0]), h_phys * (p1[1] - p2[1]))
-            beta = (h_phys * p2[0], h_phys * p2[1])
-            ex = (ca.exp(-sig_i * h_phys) * ca.cos(wd_i * h_phys),
-                  ca.exp(-sig_i * h_phys) * ca.sin(wd_i * h_phys))
+            ex, alpha, beta = _interval_transition(-sig_i * h_phys, wd_i * h_phys, h_phys)
             zr = ex[0] * zs[i][0] - ex[1] * zs[i][1] + alpha[0] * f0[i] + beta[0] * f1[i]
             zi = ex[0] * zs[i][1] + ex[1] * zs[i][0] + alpha[1] * f0[i] + beta[1] * f1[i]
             eta = zi / wd_i

@@ -34,6 +34,7 @@ LINEAR_ROUNDS = 3  # re-linearisations of the torque rows before the exact NLP
 MARGIN_RETRIES = 2  # re-solves with a wider torque margin after a torque violation
 START_SLACK = 1.0  # the warm start may exceed jerk and acceleration limits by this factor
 VELOCITY_NEAR = 0.9  # ruckig's peak |qd| / limit from which the velocity rows start in the NLP
+GUESS_CHUNK = 6  # move times of the warm start's grid tried at once
 MODEL_ROUNDS = 3  # re-solves with the NLP's vibration model corrected to the model of record
 _MODELS: dict[tuple, ocp_model.OcpModel] = {}
 _METRICS: dict[int, np.ndarray] = {}
@@ -303,23 +304,27 @@ class MoveProblem:
         grid = grid[(grid <= t_top) & (grid >= t_min)]
         if grid.size == 0:
             grid = np.array([min(max(t_min, 1.0), t_top)])
-        cmat, rhs = self._constraints(grid)
         qinv = _jerk_metric_inverse(n)  # (3(n-1), 3(n-1))
-        a0 = base.ravel()[None, :] / grid[:, None] ** 2  # (K, 3(n-1))
-        cq = cmat @ qinv  # (K, 12, 3(n-1))
-        gram = cq @ np.swapaxes(cmat, 1, 2)  # (K, 12, 12)
-        miss = np.einsum("kij,kj->ki", cmat, a0) - rhs
-        lagr = np.linalg.solve(gram + 1e-300 * np.eye(12), miss[..., None])[..., 0]
-        a = a0 - np.einsum("kij,ki->kj", cq, lagr)
-        full = np.concatenate([np.zeros((grid.size, 1, 3)), a.reshape(-1, n - 1, 3),
-                               np.zeros((grid.size, 1, 3))], axis=1)
-        jerk = np.abs(np.diff(full, axis=1)) / (grid / n)[:, None, None] / self.kappa
-        acc = np.abs(full) / (self.request.limits.acceleration * self.a_scale)
-        worst = np.maximum(jerk.max(axis=(1, 2)), acc.max(axis=(1, 2)))
-        ok = np.flatnonzero(worst <= START_SLACK)
-        if ok.size:
-            k = int(ok[0])
-            t_scaled, a_start = float(grid[k]), a[k].reshape(n - 1, 3)
+        # the grid in chunks from the fastest: most moves find their start in the first one
+        for lo in range(0, grid.size, GUESS_CHUNK):
+            part = grid[lo : lo + GUESS_CHUNK]
+            cmat, rhs = self._constraints(part)
+            a0 = base.ravel()[None, :] / part[:, None] ** 2  # (K, 3(n-1))
+            cq = cmat @ qinv  # (K, 12, 3(n-1))
+            gram = cq @ np.swapaxes(cmat, 1, 2)  # (K, 12, 12)
+            miss = np.einsum("kij,kj->ki", cmat, a0) - rhs
+            lagr = np.linalg.solve(gram + 1e-300 * np.eye(12), miss[..., None])[..., 0]
+            a = a0 - np.einsum("kij,ki->kj", cq, lagr)
+            full = np.concatenate([np.zeros((part.size, 1, 3)), a.reshape(-1, n - 1, 3),
+                                   np.zeros((part.size, 1, 3))], axis=1)
+            jerk = np.abs(np.diff(full, axis=1)) / (part / n)[:, None, None] / self.kappa
+            acc = np.abs(full) / (self.request.limits.acceleration * self.a_scale)
+            worst = np.maximum(jerk.max(axis=(1, 2)), acc.max(axis=(1, 2)))
+            ok = np.flatnonzero(worst <= START_SLACK)
+            if ok.size:
+                k = int(ok[0])
+                t_scaled, a_start = float(part[k]), a[k].reshape(n - 1, 3)
+                break
         else:
             t_scaled = float(grid[0])
             a_start = base / t_scaled**2
@@ -360,8 +365,13 @@ class MoveProblem:
 
     def _arrival_z(self, t_scaled: float, a: np.ndarray) -> np.ndarray:
         """The NLP's arrival state z, complex (3,), for T~ and a~ (N - 1, 3)."""
-        gain, carried = self.modal_map([t_scaled])
-        return carried[0] + np.asarray(a, dtype=float).ravel() @ gain[0]
+        acc = np.zeros((1, self.n + 1, 3))
+        acc[0, 1:-1] = np.asarray(a, dtype=float) / self.a_scale
+        z = ocp_modes.propagate_pieces(self.params[self._pieces], self.tm.omega,
+                                       self.request.options.zeta,
+                                       [t_scaled / self.n * self.t_ref], acc,
+                                       self.departure_z()[None])
+        return z[0, 0] + self.offset_z()
 
     # -- solving ------------------------------------------------------------------------------
     def solve(self, torque: str, w0: np.ndarray | None = None, t_min: float = 1.0,
