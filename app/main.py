@@ -20,7 +20,7 @@ from starlette.middleware.gzip import GZipMiddleware
 
 from app.config import Settings
 from app.errors import BodyLimitMiddleware, InterruptedPlanError, error_body, install_handlers
-from app.routes import analysis, health, maps, plans, robot, suitability
+from app.routes import analysis, health, maps, patterns, plans, robot, suitability, web
 from app.routes.deps import MapHolder, ServiceState
 from app.routes.plan_runner import PlanRunner
 from app.store import Store
@@ -96,6 +96,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        compresslevel=GZIP_LEVEL)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     install_handlers(app, settings.api_key)
-    for module in (health, robot, analysis, suitability, plans, maps):
+    for module in (health, robot, analysis, suitability, plans, maps, patterns, web):
         app.include_router(module.router)
+    app.mount("/web", web.static_files(), name="web")
     return app

@@ -329,6 +329,78 @@ class MapInfo(_Out):
     statistics: MapStatisticsOut
 
 
+class PlanSeries(_Out):
+    """GET /v1/plans/{id}/series: the channels over a window, at most `points` rows."""
+
+    t_start_s: float = Field(description="the window's start [s]")
+    t_end_s: float = Field(description="the window's end [s]")
+    rate_hz: float = Field(description="the rate the plan was sampled at before reduction "
+                                       "[Hz]: min(1000, 200000 / duration)")
+    reduced: bool = Field(description="true: a min/max envelope (two rows per bucket, each "
+                                      "column's minimum and maximum in time order)")
+    t: list[float] = Field(description="[s]")
+    q: list[Vec3] = Field(description="[rad]")
+    qd: list[Vec3] = Field(description="[rad/s]")
+    tau_rigid: list[Vec3] = Field(description="M qdd + H + G [N m]")
+    tau_gravity: list[Vec3] = Field(description="G [N m]")
+    tau_impact: list[Vec3] = Field(description="J^T e F [N m]")
+    tau_total: list[Vec3] = Field(description="[N m]")
+    deflection: list[Vec3] = Field(description="the joints' deflection [rad]")
+    tip_deflection_m: list[float] = Field(description="|J deflection| [m]")
+    phase: list[Literal[PHASES]]  # type: ignore[valid-type]
+    hole: list[int] = Field(description="index into the order, or -1")
+
+
+class PlanArm(_Out):
+    """GET /v1/plans/{id}/arm: the arm at evenly spaced times, and the holes, base frame."""
+
+    duration_s: float
+    t: list[float] = Field(description="[s]")
+    q: list[Vec3] = Field(description="[rad]")
+    points_m: list[Annotated[list[Vec3], Field(min_length=4, max_length=4)]] = Field(
+        description="per frame: joint 1, 2, 3 origins and the tool point, base frame [m]")
+    hole_ids: list[str] = Field(description="the request's holes, in request order")
+    hole_positions_m: list[Vec3] = Field(description="base frame [m]")
+
+
+class MapSliceData(_Out):
+    """GET /v1/maps/default/slice: one field of the map at theta1, as numbers."""
+
+    name: str
+    unit: str = Field(description="SI unit of `values`")
+    label: str
+    theta1_deg: float
+    theta1_grid_deg: list[float] = Field(description="the map's grid angles of joint 1 [deg]")
+    theta2_deg: list[float] = Field(description="x axis [deg]")
+    theta3_deg: list[float] = Field(description="y axis [deg]")
+    values: list[list[float]] = Field(description="rows theta3, columns theta2, in `unit`")
+    percentile_90: float = Field(description="the map-wide 90th percentile, in `unit`")
+    percentile_99: float = Field(description="the map-wide 99th percentile, in `unit`")
+
+
+class ExampleItem(_Out):
+    name: str = Field(description="GET /v1/examples/{name} gives its HolePattern")
+    n_holes: int
+
+
+class ServiceInfo(_Out):
+    """GET /v1/service: what a client needs to know before it POSTs."""
+
+    version: str
+    auth_required: bool = Field(description="true: POSTs need Authorization: Bearer <key>")
+    max_body_bytes: int
+    max_holes: int
+    background_above_holes: int = Field(description="larger plans answer 202")
+    time_limit_s: float
+    timings: list[str] = Field(description="the timing backends")
+    csv_units: list[str] = Field(description="units of POST /v1/patterns/csv")
+    gun_defaults: Gun = Field(description="the gun a request gets when it names none")
+
+
+class ExampleList(_Out):
+    examples: list[ExampleItem]
+
+
 # -- conversions -------------------------------------------------------------------------------
 def to_core_gun(model: Gun) -> CoreGun:
     return CoreGun(**model.model_dump())
@@ -398,3 +470,16 @@ def map_to_dict(vmap, fields: dict) -> dict:
                       "build_seconds": seconds if finite else None},
             "fields": {n: {"unit": f[2], "label": f[3]} for n, f in fields.items()},
             "statistics": vmap.statistics().to_dict()}
+
+
+def map_slice_to_dict(vmap, theta1_deg: float, quantity: str) -> dict:
+    """One field of `vmap` at theta1 [deg], rows theta3 and columns theta2 (as slice.png)."""
+    sl = vmap.slice(math.radians(theta1_deg), quantity)
+    stats = vmap.statistics((90.0, 99.0))
+    return {"name": sl.name, "unit": sl.unit, "label": sl.label, "theta1_deg": theta1_deg,
+            "theta1_grid_deg": [math.degrees(a) for a in vmap.grid.angles(0)],
+            "theta2_deg": [math.degrees(a) for a in sl.theta2],
+            "theta3_deg": [math.degrees(a) for a in sl.theta3],
+            "values": sl.values.T.tolist(),
+            "percentile_90": stats.value(quantity, 90.0),
+            "percentile_99": stats.value(quantity, 99.0)}

@@ -1,1 +1,2 @@
-"""One router per resource: health, robot, analysis, suitability, plans, maps."""
+"""One router per resource: health, robot, analysis, suitability, plans, maps, patterns
+(examples, CSV, service info), and web (the page)."""

@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Query, Response
 
 from app.routes.deps import State, error_responses
-from app.schemas import MapInfo, map_to_dict
+from app.schemas import MapInfo, MapSliceData, map_slice_to_dict, map_to_dict
 from dynamics.vibration_map import FIELDS
 
 router = APIRouter(tags=["maps"])
@@ -34,3 +34,15 @@ def map_slice(state: State,
 
     return Response(map_slice_png(state.maps.get(), theta1_deg, quantity),
                     media_type="image/png")
+
+
+@router.get("/v1/maps/default/slice", response_model=MapSliceData,
+            responses=error_responses(422, 503))
+def map_slice_data(state: State,
+                   theta1_deg: Annotated[float, Query(allow_inf_nan=False,
+                                                      description="joint-1 angle [deg]")] = 90.0,
+                   quantity: Annotated[Quantity, Query(description="the mapped quantity")]
+                   = "peak_tip_deflection") -> dict:
+    """The numbers of slice.png: the map's grid over theta2 and theta3 at theta1 (at most the
+    map's grid, 72 x 72 values for a 5-degree map)."""
+    return map_slice_to_dict(state.maps.get(), theta1_deg, quantity)

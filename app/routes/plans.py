@@ -10,19 +10,22 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Depends, Path, Query, Response
 from fastapi.responses import StreamingResponse
 
-from app import plots
+from app import plots, series
 from app.errors import InterruptedPlanError, NotFoundError, PlanNotDoneError, error_body
 from app.formats import FORMATS, MEDIA_TYPES, SUFFIXES, iter_format, plan_request_to_dict
 from app.routes.deps import POST_ERRORS, ServiceState, State, error_responses, guard_post
 from app.schemas import (
     Plan,
+    PlanArm,
     PlanList,
     PlanRequest,
+    PlanSeries,
     TrajectoryDownload,
     plan_body,
     to_core_plan_request,
 )
 from app.store import STALE_GRACE_S, PlanRecord, decode_trajectory
+from dynamics.errors import InvalidParameterError
 from planner.trajectory import MAX_RATE_HZ, MIN_RATE_HZ, PlanTrajectory
 
 router = APIRouter(tags=["plans"])
@@ -58,6 +61,23 @@ class _TrajectoryCache:
 
 
 _cache = _TrajectoryCache()
+_sampled: OrderedDict[str, object] = OrderedDict()  # plan id -> its series' Trajectory
+_sampled_lock = threading.Lock()
+SAMPLED_CACHE = 2  # a sampled plan is up to SERIES_MAX_SAMPLES x 25 floats (~40 MB)
+
+
+def _series_trajectory(state: ServiceState, record: PlanRecord):
+    with _sampled_lock:
+        if record.id in _sampled:
+            _sampled.move_to_end(record.id)
+            return _sampled[record.id]
+    traj = _cache.get(state, record)
+    sampled = traj.sample(series.series_rate(traj.duration))
+    with _sampled_lock:
+        _sampled[record.id] = sampled
+        while len(_sampled) > SAMPLED_CACHE:
+            _sampled.popitem(last=False)
+    return sampled
 
 
 def _record(state: ServiceState, plan_id: str) -> PlanRecord:
@@ -166,3 +186,41 @@ def plot_plan(plan_id: PlanId, state: State,
         png = (plots.torques_png if kind == "torques" else plots.deflection_png)(
             sampled, record.result or {})
     return Response(png, media_type="image/png")
+
+
+@router.get("/v1/plans/{plan_id}/series", response_model=PlanSeries,
+            responses=error_responses(404, 409, 422))
+def plan_series(
+    plan_id: PlanId,
+    state: State,
+    points: Annotated[int, Query(ge=series.MIN_POINTS, le=series.MAX_POINTS,
+                                 description="at most this many rows")] = series.DEFAULT_POINTS,
+    t_start: Annotated[float | None, Query(allow_inf_nan=False, description="[s]; default 0")]
+    = None,
+    t_end: Annotated[float | None, Query(allow_inf_nan=False,
+                                         description="[s]; default the plan's end")] = None,
+) -> dict:
+    """The plan's channels between t_start and t_end, reduced to at most `points` rows by a
+    min/max envelope, for plotting a plan of any length (the downloads carry every sample)."""
+    record = _done(state, plan_id)
+    traj = _cache.get(state, record)
+    window = series.check_window(t_start, t_end, traj.duration)
+    if window is None:
+        raise InvalidParameterError(
+            f"t_end must not be before t_start, both within the plan's 0 to {traj.duration:g} s",
+            [{"field": "t_end", "location": "query", "t_start": t_start, "t_end": t_end}])
+    return series.channel_series(state.robot, _series_trajectory(state, record), *window,
+                                 points)
+
+
+@router.get("/v1/plans/{plan_id}/arm", response_model=PlanArm,
+            responses=error_responses(404, 409, 422))
+def plan_arm(
+    plan_id: PlanId,
+    state: State,
+    frames: Annotated[int, Query(ge=series.MIN_FRAMES, le=series.MAX_FRAMES,
+                                 description="evenly spaced times")] = series.DEFAULT_FRAMES,
+) -> dict:
+    """The arm's joint origins and tool point at `frames` times, and the holes (base frame)."""
+    record = _done(state, plan_id)
+    return series.arm_frames(state.robot, _cache.get(state, record), record.request, frames)
