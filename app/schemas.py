@@ -335,7 +335,7 @@ class PlanSeries(_Out):
     t_start_s: float = Field(description="the window's start [s]")
     t_end_s: float = Field(description="the window's end [s]")
     rate_hz: float = Field(description="the rate the plan was sampled at before reduction "
-                                       "[Hz]: min(1000, 200000 / duration)")
+                                       "[Hz]: min(1000, 100000 / duration)")
     reduced: bool = Field(description="true: a min/max envelope (two rows per bucket, each "
                                       "column's minimum and maximum in time order)")
     t: list[float] = Field(description="[s]")

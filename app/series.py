@@ -22,7 +22,7 @@ from dynamics.robot import RobotModel
 from planner.pattern import pattern_from_dict
 from planner.trajectory import MAX_RATE_HZ, MIN_RATE_HZ, PlanTrajectory, Trajectory
 
-SERIES_MAX_SAMPLES = 200_000  # a plan is sampled at min(1 kHz, this / duration) for the series
+SERIES_MAX_SAMPLES = 100_000  # a plan is sampled at min(1 kHz, this / duration) for the series
 SERIES_CHANNELS = ("q", "qd", "tau_rigid", "tau_gravity", "tau_impact", "tau_total",
                    "deflection")
 MIN_POINTS, MAX_POINTS, DEFAULT_POINTS = 100, 5000, 2000
@@ -35,10 +35,10 @@ def series_rate(duration_s: float) -> float:
     return float(min(MAX_RATE_HZ, max(MIN_RATE_HZ, rate)))
 
 
-def tip_deflection(robot: RobotModel, traj: Trajectory) -> np.ndarray:
-    """|J(q) delta| at every sample, shape (n,), [m] (the map's peak tip deflection's
-    quantity)."""
-    tip = np.einsum("nij,nj->ni", jacobian(robot, traj.q), traj.deflection)
+def tip_deflection(robot: RobotModel, q: np.ndarray, deflection: np.ndarray) -> np.ndarray:
+    """|J(q) delta|, shape (n,), [m] (the map's peak tip deflection's quantity), for q and
+    deflection, shape (n, 3), [rad]."""
+    tip = np.einsum("nij,nj->ni", jacobian(robot, q), deflection)
     return np.linalg.norm(tip, axis=1)
 
 
@@ -70,7 +70,7 @@ def channel_series(robot: RobotModel, traj: Trajectory, t_start: float, t_end: f
     lo, hi = int(sel[0]), int(sel[-1]) + 1
     t = traj.t[lo:hi]
     columns = [getattr(traj, c)[lo:hi] for c in SERIES_CHANNELS]
-    tip = tip_deflection(robot, traj)[lo:hi, None] if hi > lo else np.zeros((0, 1))
+    tip = tip_deflection(robot, traj.q[lo:hi], traj.deflection[lo:hi])[:, None]
     block = np.concatenate(columns + [tip], axis=1)
     phase = np.asarray(traj.phase)[lo:hi]
     hole = np.asarray(traj.hole)[lo:hi]

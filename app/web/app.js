@@ -692,10 +692,13 @@ async function drawMap() {
       marker: { color: near.map((h) => CLASS_STYLE[h.class].color), size: 7, line: { color: "#fff", width: 1 } },
     });
   }
+  const h2 = sl.theta2_deg.length > 1 ? (sl.theta2_deg[1] - sl.theta2_deg[0]) / 2 : 5;
+  const h3 = sl.theta3_deg.length > 1 ? (sl.theta3_deg[1] - sl.theta3_deg[0]) / 2 : 5;
   await Plotly.react($("map-plot"), traces, {
     title: { text: `${sl.label} at θ1 = ${sl.theta1_deg.toFixed(0)}° (${note})`, font: { size: 12 } },
-    xaxis: { title: { text: "θ2 [deg]" }, range: [-5, 355], dtick: 60 },
-    yaxis: { title: { text: "θ3 [deg]" }, range: [-5, 355], dtick: 60, scaleanchor: "x" },
+    xaxis: { title: { text: "θ2 [deg]" }, range: [-h2, 360 - h2], dtick: 60, constrain: "domain" },
+    yaxis: { title: { text: "θ3 [deg]" }, range: [-h3, 360 - h3], dtick: 60, scaleanchor: "x",
+      constrain: "domain" },
     margin: { t: 36, l: 60, r: 10, b: 50 }, showlegend: false,
   }, PLOT_CONFIG);
 }
