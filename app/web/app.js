@@ -259,9 +259,11 @@ async function planIt() {
 async function follow(id) {
   // a background plan (202): the bar follows `progress` until done or failed
   $("progress-row").hidden = false;
+  state.progressSeen = [];
   for (;;) {
     const r = await api("GET", `/v1/plans/${id}`);
     const p = r.data;
+    state.progressSeen.push([p.status, p.progress]);
     $("progress").value = p.progress;
     $("progress-label").textContent = `${p.status} ${(100 * p.progress).toFixed(0)} %`;
     document.body.dataset.progress = p.status;
@@ -298,9 +300,12 @@ async function showPlan(plan) {
     api("GET", `/v1/plans/${plan.id}/arm?frames=${ARM_FRAMES}`),
   ]);
   if (state.plan !== plan) return;
+  state.timings.fetched = performance.now();
   state.series = series.data; state.arm = arm.data;
   await drawChannels(series.data, null);
+  state.timings.channelsDrawn = performance.now();
   await drawArm(plan, arm.data);
+  state.timings.armDrawn = performance.now();
   centreMapOn(plan);
   await drawMap();
   state.timings.allDrawn = performance.now();
