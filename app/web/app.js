@@ -390,8 +390,9 @@ async function drawPanel(plan) {
   const layout = {
     title: { text: `${plan.summary.n_planned} holes planned, ${plan.summary.n_rejected} rejected, ` +
       `cycle ${s.cycle_time_s.toFixed(1)} s`, font: { size: 13 } },
-    xaxis: { title: { text: `${names[ax]} (panel frame) [m]` }, scaleanchor: "y", zeroline: false },
-    yaxis: { title: { text: `${names[ay]} (panel frame) [m]` }, zeroline: false },
+    xaxis: { title: { text: `${names[ax]} (panel frame) [m]` }, scaleanchor: "y", zeroline: false,
+      constrain: "domain" },
+    yaxis: { title: { text: `${names[ay]} (panel frame) [m]` }, zeroline: false, constrain: "domain" },
     legend: { orientation: "v" }, margin: { t: 40, l: 60, r: 10, b: 50 }, hovermode: "closest",
   };
   const gd = $("panel-plot");
@@ -500,7 +501,7 @@ async function drawChannels(series, range) {
     await Plotly.react($(cp.id), traces, {
       title: { text: cp.title, font: { size: 12 } }, margin: { t: 28, l: 60, r: 10, b: 36 },
       xaxis: { ...xaxis }, yaxis: { title: { text: `[${cp.unit}]` } }, shapes,
-      legend: { orientation: "h", x: 1, xanchor: "right", y: 1.18 }, uirevision: null,
+      legend: { orientation: "h", x: 0, xanchor: "left", y: 1.2, yanchor: "bottom" },
     }, PLOT_CONFIG);
   }
   const tip = series.tip_deflection_m.map((v) => v * 1e3);

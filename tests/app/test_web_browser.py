@@ -86,6 +86,7 @@ def test_page_loads(driver, server):
     print(f"page load: DOMContentLoaded {nav[0]:.0f} ms, load {nav[1]:.0f} ms, ready (service, "
           f"robot, examples, map slice drawn) {nav[2]:.0f} ms; wall {wall:.2f} s")
     assert driver.title == "rivetplan"
+    assert not driver.find_element("id", "api-key").is_displayed()  # no key on this server
     assert driver.execute_script("return typeof Plotly") == "object"
     options = [o.get_attribute("value") for o in
                driver.find_element("id", "example").find_elements("tag name", "option")]
@@ -141,8 +142,8 @@ def marker_pixel(driver, element_id: str, trace: int, point: int) -> tuple[float
     return tuple(driver.execute_script(
         "const gd = document.getElementById(arguments[0]); const L = gd._fullLayout;"
         "const t = gd.data[arguments[1]]; const r = gd.getBoundingClientRect();"
-        "const x = L.xaxis.l2p(t.x[arguments[2]]) + L._size.l;"
-        "const y = L.yaxis.l2p(t.y[arguments[2]]) + L._size.t;"
+        "const x = L.xaxis.l2p(t.x[arguments[2]]) + L.xaxis._offset;"
+        "const y = L.yaxis.l2p(t.y[arguments[2]]) + L.yaxis._offset;"
         "return [x - r.width / 2, y - r.height / 2];", element_id, trace, point))
 
 
@@ -274,3 +275,27 @@ def test_a_bad_gun_shows_its_error_next_to_the_gun_field(driver):
         driver, "document.querySelector('[data-for=\"gun.blows\"]').textContent", 20)
     assert "gun.blows" in message
     assert "invalid" in blows.get_attribute("class")
+
+
+@pytest.mark.expected_http_errors(401)
+def test_with_an_api_key_the_page_asks_for_it_and_sends_it(driver, tmp_path):
+    srv = Server(tmp_path / "data", SHIPPED_MAP)
+    srv.env.update({"RIVETPLAN_API_KEY": "s3cret", "RIVETPLAN_WARM_POOL": "false"})
+    srv.start()
+    try:
+        driver.get(srv.url + "/")
+        browser.wait_for(driver, "document.body.dataset.ready", 30)
+        key = driver.find_element("id", "api-key")
+        assert key.is_displayed()
+        select(driver, "example", "flat_panel")  # POST /v1/suitability without the key: 401
+        message = browser.wait_for(
+            driver, "document.querySelector('[data-for=\"api-key\"]').textContent", 20)
+        assert "Authorization" in message
+        assert driver.find_element("id", "plan-button").get_attribute("disabled")
+        key.send_keys("s3cret")
+        select(driver, "example", "")
+        select(driver, "example", "flat_panel")
+        browser.wait_for(driver, "!document.getElementById('plan-button').disabled", 30)
+        assert "243 holes" in driver.find_element("id", "pattern-info").text
+    finally:
+        srv.stop()
