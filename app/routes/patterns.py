@@ -61,7 +61,8 @@ def list_examples() -> dict:
     return {"examples": out}
 
 
-@router.get("/v1/examples/{name}", response_model=HolePattern, responses=error_responses(404))
+@router.get("/v1/examples/{name}", response_model=HolePattern,
+            responses=error_responses(404, 422))
 def get_example(name: Annotated[str, PathParam(max_length=64)]) -> dict:
     files = example_files()
     if name not in files:
