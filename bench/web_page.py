@@ -99,11 +99,11 @@ def main() -> None:
                   f"solved in {plan['solve_time_s']:.2f} s (server)")
             print(f"click on Plan -> first draw (the panel): {t['firstDraw'] - t['planStart']:.0f}"
                   f" ms; -> every view drawn: {t['allDrawn'] - t['planStart']:.0f} ms")
-            print("  after the first draw: series and arm fetched "
-                  f"{t['fetched'] - t['firstDraw']:.0f} ms, channels drawn "
-                  f"{t['channelsDrawn'] - t['fetched']:.0f} ms, arm "
-                  f"{t['armDrawn'] - t['channelsDrawn']:.0f} ms, map "
-                  f"{t['allDrawn'] - t['armDrawn']:.0f} ms")
+            print("  after the first draw, in parallel: arm drawn "
+                  f"{t['armDrawn'] - t['firstDraw']:.0f} ms, map slice "
+                  f"{t['mapDrawn'] - t['firstDraw']:.0f} ms; series fetched "
+                  f"{t['seriesFetched'] - t['firstDraw']:.0f} ms, channels drawn "
+                  f"{t['channelsDrawn'] - t['firstDraw']:.0f} ms")
             errors = browser.console_errors(d)
             print(f"console errors: {len(errors)}")
             for view in VIEWS:

@@ -295,19 +295,25 @@ async function showPlan(plan) {
   drawTimeline(plan);
   updateDownload();
   markHistory();
-  const [series, arm] = await Promise.all([
-    api("GET", `/v1/plans/${plan.id}/series?points=${SERIES_POINTS}`),
-    api("GET", `/v1/plans/${plan.id}/arm?frames=${ARM_FRAMES}`),
-  ]);
+  // the arm and the map do not wait for the channels' series (the longer fetch)
+  const armDone = api("GET", `/v1/plans/${plan.id}/arm?frames=${ARM_FRAMES}`).then(async (r) => {
+    if (state.plan !== plan) return;
+    state.arm = r.data;
+    await drawArm(plan, r.data);
+    state.timings.armDrawn = performance.now();
+    centreMapOn(plan);
+    await drawMap();
+    state.timings.mapDrawn = performance.now();
+  });
+  const seriesDone = api("GET", `/v1/plans/${plan.id}/series?points=${SERIES_POINTS}`).then(async (r) => {
+    if (state.plan !== plan) return;
+    state.timings.seriesFetched = performance.now();
+    state.series = r.data;
+    await drawChannels(r.data, null);
+    state.timings.channelsDrawn = performance.now();
+  });
+  await Promise.all([armDone, seriesDone]);
   if (state.plan !== plan) return;
-  state.timings.fetched = performance.now();
-  state.series = series.data; state.arm = arm.data;
-  await drawChannels(series.data, null);
-  state.timings.channelsDrawn = performance.now();
-  await drawArm(plan, arm.data);
-  state.timings.armDrawn = performance.now();
-  centreMapOn(plan);
-  await drawMap();
   state.timings.allDrawn = performance.now();
   document.body.dataset.viewsDrawn = plan.id;
 }
@@ -493,7 +499,7 @@ async function drawChannels(series, range) {
   const xaxis = { title: { text: "time [s]" }, range: range || [series.t_start_s, series.t_end_s] };
   for (const cp of CHANNEL_PLOTS) {
     const traces = [0, 1, 2].map((j) => ({
-      name: `j${j + 1}`, type: "scattergl", mode: "lines", x: series.t,
+      name: `j${j + 1}`, type: "scatter", mode: "lines", x: series.t,
       y: series[cp.key].map((row) => row[j] * cp.scale),
       line: { color: JOINT_COLOURS[j], width: 1 },
     }));
@@ -507,7 +513,7 @@ async function drawChannels(series, range) {
   const tip = series.tip_deflection_m.map((v) => v * 1e3);
   const o = plan.request.options;
   await Plotly.react($("plot-tip"), [
-    { name: "tip |J δ|", type: "scattergl", mode: "lines", x: series.t, y: tip, line: { color: "#000", width: 1 } },
+    { name: "tip |J δ|", type: "scatter", mode: "lines", x: series.t, y: tip, line: { color: "#000", width: 1 } },
   ], {
     title: { text: "tip deflection", font: { size: 12 } }, margin: { t: 28, l: 60, r: 10, b: 36 },
     xaxis: { ...xaxis }, yaxis: { title: { text: "[mm]" } },
