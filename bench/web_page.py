@@ -10,11 +10,13 @@ Screenshots of the views go to --shots (default test-artefacts/bench-web/); --re
 writes docs/web-page.png (the whole page).
 
     python bench/web_page.py [--loads 3] [--example flat_panel] [--readme]
+    python bench/web_page.py --loads 1 --grid 1000    # bench/plan.py's 1000-hole grid, uploaded
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -69,6 +71,8 @@ def main() -> None:
     ap.add_argument("--loads", type=int, default=3)
     ap.add_argument("--example", default="flat_panel")
     ap.add_argument("--shots", type=Path, default=ROOT / "test-artefacts" / "bench-web")
+    ap.add_argument("--grid", type=int, default=0,
+                    help="upload bench/plan.py's N-hole grid instead of picking the example")
     ap.add_argument("--readme", action="store_true", help="also write docs/web-page.png")
     args = ap.parse_args()
     args.shots.mkdir(parents=True, exist_ok=True)
@@ -88,7 +92,16 @@ def main() -> None:
             load(d, url)
             from selenium.webdriver.support.ui import Select
 
-            Select(d.find_element("id", "example")).select_by_value(args.example)
+            if args.grid:
+                sys.path.insert(0, str(ROOT / "bench"))
+                from plan import grid_pattern
+
+                path = Path(tmp) / f"grid_{args.grid}.json"
+                path.write_text(json.dumps(grid_pattern(args.grid)))
+                args.example = path.stem
+                d.find_element("id", "pattern-file").send_keys(str(path))
+            else:
+                Select(d.find_element("id", "example")).select_by_value(args.example)
             browser.wait_for(d, "!document.getElementById('plan-button').disabled", 60)
             info = d.find_element("id", "pattern-info").text
             d.find_element("id", "plan-button").click()

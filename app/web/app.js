@@ -356,11 +356,7 @@ async function drawPanel(plan) {
   const planned = plan.holes;
   const rejected = plan.rejected;
   const order = plan.order.filter((id) => where[id]);
-  traces.push({
-    name: "order", type: "scatter", mode: "lines", hoverinfo: "skip",
-    x: order.map((id) => where[id][ax]), y: order.map((id) => where[id][ay]),
-    line: { color: "#888", width: 1 }, meta: { kind: "order" },
-  });
+  const size = plan.request.holes.length > 500 ? 6 : 8;
   for (const cls of CLASSES) {
     const st = CLASS_STYLE[cls];
     const ok = planned.filter((h) => h.class === cls);
@@ -370,7 +366,7 @@ async function drawPanel(plan) {
         name: cls, type: "scatter", mode: "markers", meta: { kind: "holes", cls, rejected: false },
         x: ok.map((h) => where[h.id][ax]), y: ok.map((h) => where[h.id][ay]),
         customdata: ok.map((h) => h.id), hovertext: ok.map(holeText), hoverinfo: "text",
-        marker: { color: st.color, symbol: st.symbol, size: 8, line: { color: "#333", width: 0.5 } },
+        marker: { color: st.color, symbol: st.symbol, size, line: { color: "#333", width: 0.5 } },
       });
     }
     if (bad.length) {
@@ -379,11 +375,16 @@ async function drawPanel(plan) {
         meta: { kind: "holes", cls, rejected: true },
         x: bad.map((h) => where[h.id][ax]), y: bad.map((h) => where[h.id][ay]),
         customdata: bad.map((h) => h.id), hovertext: bad.map(holeText), hoverinfo: "text",
-        marker: { color: st.color, symbol: `${st.symbol === "x" ? "x" : st.symbol}-open`, size: 9,
+        marker: { color: st.color, symbol: `${st.symbol}-open`, size: size + 1,
           line: { color: st.color, width: 1.5 } },
       });
     }
   }
+  traces.push({  // above the markers: a dense grid hides it otherwise
+    name: "order", type: "scatter", mode: "lines", hoverinfo: "skip",
+    x: order.map((id) => where[id][ax]), y: order.map((id) => where[id][ay]),
+    line: { color: "#444", width: 1 }, meta: { kind: "order" },
+  });
   if (order.length) {
     traces.push({
       name: "start (first hole)", type: "scatter", mode: "markers+text", meta: { kind: "start" },
