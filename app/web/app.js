@@ -463,7 +463,7 @@ function drawTimeline(plan) {
 const CHANNEL_PLOTS = [
   { id: "plot-q", key: "q", title: "joint angles", unit: "deg", scale: 180 / Math.PI, limits: "joints" },
   { id: "plot-tau_rigid", key: "tau_rigid", title: "τ without impact, M q̈ + H + G", unit: "N·m", scale: 1, limits: "torque" },
-  { id: "plot-tau_gravity", key: "tau_gravity", title: "gravity torque G", unit: "N·m", scale: 1, limits: null },
+  { id: "plot-tau_gravity", key: "tau_gravity", title: "gravity torque G", unit: "N·m", scale: 1, limits: "torque" },
   { id: "plot-tau_impact", key: "tau_impact", title: "impact torque Jᵀ e F", unit: "N·m", scale: 1, limits: null },
   { id: "plot-tau_total", key: "tau_total", title: "total torque", unit: "N·m", scale: 1, limits: "torque" },
   { id: "plot-deflection", key: "deflection", title: "joint deflection", unit: "mrad", scale: 1e3, limits: null },

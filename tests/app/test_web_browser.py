@@ -277,10 +277,28 @@ def test_a_bad_gun_shows_its_error_next_to_the_gun_field(driver):
     assert "invalid" in blows.get_attribute("class")
 
 
-@pytest.mark.expected_http_errors(401)
+def test_a_stored_plan_reopens(driver, api):
+    curved = driver.execute_script("return window.rivetplan.plan.id")
+    select(driver, "example", "flat_panel")  # another pattern; the curved plan stays stored
+    driver.find_element("id", "history-refresh").click()
+    item = browser.wait_for(
+        driver, f"document.querySelector('#history li[data-id=\"{curved}\"]')", 10)
+    listed = [p["id"] for p in api.get("/v1/plans").json()["plans"]]
+    items = driver.execute_script(
+        "return [...document.querySelectorAll('#history li')].map(li => li.dataset.id)")
+    assert items == listed  # newest first, as GET /v1/plans
+    driver.execute_script("document.body.dataset.viewsDrawn = ''; arguments[0].scrollIntoView();",
+                          item)
+    item.click()
+    assert browser.wait_for(driver, "document.body.dataset.viewsDrawn", 60) == curved
+    assert "current" in item.get_attribute("class")
+
+
+@pytest.mark.expected_http_errors(401, 413)
 def test_with_an_api_key_the_page_asks_for_it_and_sends_it(driver, tmp_path):
     srv = Server(tmp_path / "data", SHIPPED_MAP)
-    srv.env.update({"RIVETPLAN_API_KEY": "s3cret", "RIVETPLAN_WARM_POOL": "false"})
+    srv.env.update({"RIVETPLAN_API_KEY": "s3cret", "RIVETPLAN_WARM_POOL": "false",
+                    "RIVETPLAN_MAX_HOLES": "250"})
     srv.start()
     try:
         driver.get(srv.url + "/")
@@ -297,5 +315,9 @@ def test_with_an_api_key_the_page_asks_for_it_and_sends_it(driver, tmp_path):
         select(driver, "example", "flat_panel")
         browser.wait_for(driver, "!document.getElementById('plan-button').disabled", 30)
         assert "243 holes" in driver.find_element("id", "pattern-info").text
+        select(driver, "example", "curved_panel")  # 271 holes, over this server's 250: 413
+        message = browser.wait_for(driver, "document.getElementById('pattern-error').textContent",
+                                   20)
+        assert message.startswith("too large:") and "271" in message
     finally:
         srv.stop()
