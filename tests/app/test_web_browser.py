@@ -278,20 +278,28 @@ def test_a_bad_gun_shows_its_error_next_to_the_gun_field(driver):
 
 
 def test_a_stored_plan_reopens(driver, api):
+    from selenium.common.exceptions import StaleElementReferenceException
+
     curved = driver.execute_script("return window.rivetplan.plan.id")
     select(driver, "example", "flat_panel")  # another pattern; the curved plan stays stored
     driver.find_element("id", "history-refresh").click()
-    item = browser.wait_for(
-        driver, f"document.querySelector('#history li[data-id=\"{curved}\"]')", 10)
+    css = f'#history li[data-id="{curved}"]'
+    browser.wait_for(driver, f"document.querySelector('{css}')", 10)
     listed = [p["id"] for p in api.get("/v1/plans").json()["plans"]]
     items = driver.execute_script(
         "return [...document.querySelectorAll('#history li')].map(li => li.dataset.id)")
     assert items == listed  # newest first, as GET /v1/plans
-    driver.execute_script("document.body.dataset.viewsDrawn = ''; arguments[0].scrollIntoView();",
-                          item)
-    item.click()
+    driver.execute_script("document.body.dataset.viewsDrawn = '';")
+    for _ in range(5):  # the list may be redrawn (a refresh still in flight) under the click
+        try:
+            item = driver.find_element("css selector", css)
+            driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", item)
+            item.click()
+            break
+        except StaleElementReferenceException:
+            time.sleep(0.2)
     assert browser.wait_for(driver, "document.body.dataset.viewsDrawn", 60) == curved
-    assert "current" in item.get_attribute("class")
+    assert "current" in driver.find_element("css selector", css).get_attribute("class")
 
 
 @pytest.mark.expected_http_errors(401, 413)
