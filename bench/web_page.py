@@ -9,7 +9,7 @@ the page and prints, from the page's own performance.now() marks:
 Screenshots of the views go to --shots (default test-artefacts/bench-web/); --readme also
 writes docs/web-page.png (the whole page).
 
-    python bench/web_page.py [--loads 3] [--example flat_panel] [--readme]
+    python bench/web_page.py [--loads 3] [--example flat_panel] [--timing ocp] [--readme]
     python bench/web_page.py --loads 1 --grid 1000    # bench/plan.py's 1000-hole grid, uploaded
 """
 
@@ -71,6 +71,7 @@ def main() -> None:
     ap.add_argument("--loads", type=int, default=3)
     ap.add_argument("--example", default="flat_panel")
     ap.add_argument("--shots", type=Path, default=ROOT / "test-artefacts" / "bench-web")
+    ap.add_argument("--timing", default=None, help="the timing backend (default: the page's)")
     ap.add_argument("--grid", type=int, default=0,
                     help="upload bench/plan.py's N-hole grid instead of picking the example")
     ap.add_argument("--readme", action="store_true", help="also write docs/web-page.png")
@@ -104,8 +105,16 @@ def main() -> None:
                 Select(d.find_element("id", "example")).select_by_value(args.example)
             browser.wait_for(d, "!document.getElementById('plan-button').disabled", 60)
             info = d.find_element("id", "pattern-info").text
+            if args.timing:
+                Select(d.find_element("id", "timing")).select_by_value(args.timing)
+            info += f"; timing {d.find_element('id', 'timing').get_attribute('value')}"
             d.find_element("id", "plan-button").click()
-            browser.wait_for(d, "document.body.dataset.viewsDrawn", 300)
+            browser.wait_for(d, "document.body.dataset.viewsDrawn || "
+                                "document.getElementById('plan-error').textContent", 300)
+            failed = d.find_element("id", "plan-error").text
+            if failed:
+                d.quit()
+                raise SystemExit(f"the plan failed, the page says: {failed}")
             t = d.execute_script("return window.rivetplan.timings")
             plan = d.execute_script("return window.rivetplan.plan.summary")
             print(f"{info}; planned {plan['n_planned']}, cycle {plan['cycle_time_s']:.1f} s, "

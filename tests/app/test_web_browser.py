@@ -98,6 +98,7 @@ def test_plan_the_curved_example(driver, api):
     select(driver, "example", "curved_panel")
     browser.wait_for(driver, "!document.getElementById('plan-button').disabled", 30)
     assert "271 holes" in driver.find_element("id", "pattern-info").text
+    select(driver, "timing", "ruckig")  # the quickest backend: this tests the page, not the OCP
     driver.find_element("id", "plan-button").click()
     plan_id = browser.wait_for(driver, "document.body.dataset.viewsDrawn", 120)
     seen = driver.execute_script("return window.rivetplan.progressSeen")
@@ -110,7 +111,7 @@ def test_plan_the_curved_example(driver, api):
                  "plot-tip", "arm-plot", "map-plot"):
         browser.screenshot(driver, view, f"curved-{view}")
     plan = api.get(f"/v1/plans/{plan_id}").json()
-    assert plan["status"] == "done"
+    assert plan["status"] == "done" and plan["request"]["options"]["timing"] == "ruckig"
     # as many markers as the plan has holes, per class
     want = Counter(h["class"] for h in plan["holes"]) + Counter(r["class"]
                                                                 for r in plan["rejected"])
