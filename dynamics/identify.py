@@ -73,7 +73,8 @@ def with_tool_mass(robot: RobotModel, mass_kg: float) -> RobotModel:
 class RecordResidual:
     """How well the calibrated model explains one record.
 
-    record : str; matched : ndarray, shape (p,), int -- the model mode of each fitted mode (-1: none)
+    record : str
+    matched : ndarray, shape (p,), int -- the model mode of each fitted mode (-1: none)
     model_frequencies_hz : ndarray, shape (3,), [Hz] -- the calibrated model's, at its pose
     frequency_error_rel : ndarray, shape (p,) -- (model - fitted) / fitted
     damping_error : ndarray, shape (p,) -- zeta - fitted zeta

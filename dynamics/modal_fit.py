@@ -239,6 +239,14 @@ def fit_record(record: RingDownRecord, max_modes: int = MAX_MODES) -> ModalFit:
     return fit
 
 
+def free_decay(record: RingDownRecord) -> np.ndarray:
+    """The samples after the excitation has ended, shape (m, 3) (the whole excited part when
+    the free decay is shorter than 0.2 s)."""
+    tau, y = _segment(record)
+    mask = _free_mask(record, tau)
+    return y[mask] if mask.sum() >= 0.2 * record.sample_rate_hz else y
+
+
 def _free_mask(record: RingDownRecord, tau: np.ndarray) -> np.ndarray:
     ex = record.excitation
     end = ex.gun.duration_s if ex.kind == "blows" else 0.0
