@@ -9,7 +9,7 @@ import sys
 
 from dynamics.errors import RivetplanError
 
-COMMANDS = ("pose", "map", "plan", "serve")
+COMMANDS = ("pose", "map", "plan", "serve", "identify")
 
 
 def build_parser() -> argparse.ArgumentParser:

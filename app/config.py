@@ -7,6 +7,9 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_DATABASE_URL | sqlite in the data dir | SQLAlchemy URL of the plan store |
 | RIVETPLAN_DATA_DIR | ~/.local/share/rivetplan | where the SQLite file lives |
 | RIVETPLAN_MAP_FILE | the shipped map | a vibration-map file to use instead |
+| RIVETPLAN_ROBOT_FILE | paper robot | robot file (`rivetplan identify`); the map must match |
+| RIVETPLAN_MAX_RECORDS | 64 | POST /v1/robot/identify with more records gets 413 too_large |
+| RIVETPLAN_MAX_RECORD_SAMPLES | 200000 | records with more samples get 413 too_large |
 | RIVETPLAN_API_KEY | unset (no auth) | set: POSTs need `Authorization: Bearer <key>` |
 | RIVETPLAN_MAX_BODY_BYTES | 5000000 | larger request bodies get 413 too_large |
 | RIVETPLAN_MAX_HOLES | 5000 | patterns with more holes get 413 too_large |
@@ -41,6 +44,12 @@ class Settings(BaseSettings):
                            description="directory of the default SQLite store")
     map_file: Path | None = Field(default=None,
                                   description="vibration-map file; default the shipped map")
+    robot_file: Path | None = Field(default=None,
+                                    description="robot file (rivetplan identify); default the "
+                                                "paper's robot with zeta 0.02")
+    max_records: int = Field(default=64, ge=1, description="records in one identification")
+    max_record_samples: int = Field(default=200_000, ge=1,
+                                    description="samples (rows) in one ring-down record")
     api_key: str | None = Field(default=None,
                                 description="when set, POST endpoints need this Bearer key")
     max_body_bytes: int = Field(default=5_000_000, ge=1, description="request body limit [B]")
@@ -55,7 +64,7 @@ class Settings(BaseSettings):
         default=True, description="start the planner's worker processes and build their "
         "solvers at start-up, so that the first large plan does not wait for them")
 
-    @field_validator("database_url", "map_file", "api_key", mode="before")
+    @field_validator("database_url", "map_file", "robot_file", "api_key", mode="before")
     @classmethod
     def _empty_is_unset(cls, value):
         return None if isinstance(value, str) and value.strip() == "" else value

@@ -20,11 +20,12 @@ from starlette.middleware.gzip import GZipMiddleware
 
 from app.config import Settings
 from app.errors import BodyLimitMiddleware, InterruptedPlanError, error_body, install_handlers
-from app.routes import analysis, health, maps, plans, robot, suitability
+from app.routes import analysis, health, identify, maps, plans, robot, suitability
 from app.routes.deps import MapHolder, ServiceState
 from app.routes.plan_runner import PlanRunner
 from app.store import Store
-from dynamics.robot import paper_robot
+from dynamics.robot_file import RobotFile, builtin_robot, check_map_matches, read_robot_file
+from dynamics.vibration_map import DEFAULT_MAP
 from planner import plan as planner_plan
 
 logger = logging.getLogger(__name__)
@@ -51,17 +52,38 @@ def _warm_pool(robot, done: threading.Event) -> None:
         done.set()
 
 
+def shipped_map_path():
+    """The path of the map that ships in the package."""
+    import importlib.resources
+    from pathlib import Path
+
+    return Path(str(importlib.resources.files("dynamics").joinpath(DEFAULT_MAP)))
+
+
+def load_robot(settings: Settings) -> RobotFile:
+    """The robot the service runs: RIVETPLAN_ROBOT_FILE, else the paper's. With a robot file,
+    the map (RIVETPLAN_MAP_FILE, else the shipped one) must have been built for it:
+    RobotMapMismatchError (one line naming both fingerprints) otherwise."""
+    if settings.robot_file is None:
+        return builtin_robot()
+    rf = read_robot_file(settings.robot_file)
+    check_map_matches(rf, settings.map_file or shipped_map_path())
+    return rf
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
-    """The service for `settings` (default: from the environment)."""
+    """The service for `settings` (default: from the environment). Refuses (raises
+    RobotMapMismatchError) a robot file whose map does not match it."""
     settings = settings or Settings()
     _configure_logging(settings.log_level)
+    robot_file = load_robot(settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store = Store(settings.resolved_database_url())
         store.fail_stale(error_body(InterruptedPlanError.code,
                                     "the server stopped while the plan ran")["error"])
-        robot_ = paper_robot()
+        robot_ = robot_file.robot
         maps_ = MapHolder(settings.map_file, robot_)
         maps_.start()
         runner = PlanRunner(store, robot_)
@@ -73,7 +95,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         else:
             workers_ready.set()
         app.state.service = ServiceState(settings=settings, store=store, robot=robot_,
-                                         maps=maps_, runner=runner, workers_ready=workers_ready)
+                                         maps=maps_, runner=runner, workers_ready=workers_ready,
+                                         robot_file=robot_file)
         logger.info("rivetplan service up: store %s", store.engine.url.render_as_string())
         try:
             yield
@@ -96,6 +119,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        compresslevel=GZIP_LEVEL)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     install_handlers(app, settings.api_key)
-    for module in (health, robot, analysis, suitability, plans, maps):
+    for module in (health, robot, identify, analysis, suitability, plans, maps):
         app.include_router(module.router)
     return app

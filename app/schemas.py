@@ -158,6 +158,14 @@ class LimitsOut(_Out):
     torque: Vec3
 
 
+class BandOut(_Out):
+    """The identified 95 % band (the default band of the plan's `robust` option)."""
+
+    stiffness_rel: Vec3 = Field(description="+- relative half-width per joint (0.01 = 1 %)")
+    stiffness_pct: Vec3 = Field(description="the same in %")
+    damping_ratio: list[float] = Field(min_length=2, max_length=2, description="[low, high]")
+
+
 class Robot(_Out):
     name: str
     n_dof: int
@@ -168,6 +176,109 @@ class Robot(_Out):
     joint_min_rad: Vec3
     joint_max_rad: Vec3
     home_q_rad: Vec3
+    damping_ratio: float = Field(description="modal damping of every mode: the default of "
+                                             "every request's gun.damping_ratio")
+    source: str = Field(description="the robot file (RIVETPLAN_ROBOT_FILE), or builtin:<name>")
+    fingerprint: str = Field(description="sha256 of the dynamics and damping; a map built for "
+                                         "this robot has the same")
+    tool_mass_kg: float | None = Field(description="identified tool mass (in link 3), or null")
+    identified_band: BandOut | None = Field(description="the identification's 95 % band, or "
+                                                        "null for a robot not identified")
+
+
+# -- ring-down records and identification (POST /v1/robot/identify) ---------------------------
+class RecordSensor(_In):
+    """The accelerometer: axes of the base frame, or of a stated frame (a_base = R a_sensor)."""
+
+    frame: Literal["base", "sensor"] = "base"
+    rotation: Mat3 | None = Field(None, description="R, for frame 'sensor'")
+    full_scale_m_s2: float | None = Field(None, description="range; a sample at it is "
+                                                            "clipped [m/s^2]")
+
+
+class RecordGun(_In):
+    force_n: float = Field(_GUN.force_n, description="peak force of each blow [N]")
+    frequency_hz: float = Field(_GUN.frequency_hz, description="blow rate [Hz]")
+    blows: int = Field(_GUN.blows, description="blows")
+    pulse_width_s: float = Field(_GUN.pulse_width_s, description="half-sine width [s]")
+
+
+class RecordExcitation(_In):
+    """The gun's blow train (force known; first blow at time_s), or a tap (free decay after
+    time_s)."""
+
+    kind: Literal["blows", "tap"]
+    time_s: float = Field(0.0, description="first blow (or the tap) after the first sample [s]")
+    direction: Vec3 = Field(default_factory=lambda: [1.0, 0.0, 0.0],
+                            description="unit push direction, base frame")
+    gun: RecordGun = Field(default_factory=RecordGun)
+
+
+class RingDownRecordIn(_In):
+    """One ring-down record (the JSON record format). Non-finite samples and a missing pose or
+    sample rate pass the schema so that the 422 names the record and the field."""
+
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=True,
+                              json_schema_serialization_defaults_required=True)
+
+    format: Literal["rivetplan.ring_down"] = "rivetplan.ring_down"
+    version: int = 1
+    name: str = Field(description="names the record in errors and in the fit")
+    pose_rad: Vec3 | None = Field(None, description="required: the pose [rad]")
+    sample_rate_hz: float | None = Field(None, description="required [Hz]")
+    sensor: RecordSensor = Field(default_factory=RecordSensor)
+    excitation: RecordExcitation | None = Field(None, description="required")
+    samples_m_s2: list[list[float]] = Field(description="n rows of (ax, ay, az) [m/s^2]")
+    t_s: list[float] | None = Field(None, description="optional sample times [s], checked "
+                                                      "against sample_rate_hz")
+
+
+class IdentifyRequest(_In):
+    records: list[RingDownRecordIn] = Field(min_length=1, description="1 to "
+                                            "RIVETPLAN_MAX_RECORDS records")
+    fit_tool_mass: bool = Field(False, description="also fit a point mass at the tool point")
+
+
+class RecordPlotRequest(_In):
+    record: RingDownRecordIn
+
+
+class RecordFitOut(_Out):
+    record: str
+    frequencies_hz: list[float]
+    frequency_sigma_hz: list[float]
+    damping_ratios: list[float]
+    damping_sigma: list[float]
+    residual_rms_m_s2: float
+    signal_rms_m_s2: float
+    snr_db: float
+    matched_mode: list[int] = Field(description="model mode (0-2) of each fitted mode; -1 none")
+    model_frequencies_hz: Vec3 = Field(description="the calibrated model's at the pose")
+    frequency_error_rel: list[float | None]
+    damping_error: list[float | None]
+    rms_normalised: float | None = Field(description="the record's residual in sigma")
+
+
+class CalibrationOut(_Out):
+    stiffness_nm_per_rad: Vec3
+    stiffness_ci95_nm_per_rad: list[list[float]] = Field(description="[low, high] per joint")
+    damping_ratio: float
+    damping_ratio_ci95: list[float]
+    tool_mass_kg: float | None
+    tool_mass_ci95_kg: list[float] | None
+    band: BandOut
+    condition_number: float | None
+    chi2_reduced: float | None
+    warnings: list[str] = Field(description="rank deficiency, poorly determined parameters, "
+                                            "records or modes the model does not explain")
+    records: list[RecordFitOut]
+
+
+class Identification(_Out):
+    fingerprint: str = Field(description="of the calibrated robot file")
+    calibration: CalibrationOut
+    robot_file: dict[str, Any] = Field(description="the robot file (save it; run the service "
+                                                   "with RIVETPLAN_ROBOT_FILE)")
 
 
 class PoseAnalysis(_Out):
@@ -353,7 +464,9 @@ def to_core_plan_request(model: PlanRequest, robot: RobotModel, max_holes: int,
                                      CorePlanOptions(**options))
 
 
-def robot_to_dict(robot: RobotModel) -> dict:
+def robot_to_dict(robot: RobotModel, robot_file=None) -> dict:
+    """GET /v1/robot; robot_file : dynamics.robot_file.RobotFile of `robot` (fingerprint,
+    damping, source, band)."""
     links = [{"mass_kg": float(m), "length_m": float(a), "com_m": c.tolist(),
               "inertia_kgm2": i.tolist()}
              for m, a, c, i in zip(robot.masses, robot.lengths, robot.com, robot.inertia,
@@ -362,7 +475,29 @@ def robot_to_dict(robot: RobotModel) -> dict:
             "stiffness_nm_per_rad": robot.stiffness.tolist(),
             "limits": robot.limits.to_dict(), "gravity_m_s2": robot.gravity,
             "joint_min_rad": robot.joint_min.tolist(), "joint_max_rad": robot.joint_max.tolist(),
-            "home_q_rad": robot.home.tolist()}
+            "home_q_rad": robot.home.tolist(),
+            "damping_ratio": robot_file.damping_ratio if robot_file else _GUN.damping_ratio,
+            "source": robot_file.source if robot_file else "builtin",
+            "fingerprint": robot_file.fingerprint if robot_file else "",
+            "tool_mass_kg": robot_file.tool_mass_kg if robot_file else None,
+            "identified_band": robot_file.band if robot_file else None}
+
+
+def with_robot_damping(body, damping_ratio: float):
+    """`body` (a request with a `gun`) whose gun's damping ratio, when the client left it out,
+    is the robot's (the calibrated arm's zeta, RIVETPLAN_ROBOT_FILE)."""
+    gun = body.gun
+    if "damping_ratio" in gun.model_fields_set or gun.damping_ratio == damping_ratio:
+        return body
+    return body.model_copy(update={"gun": gun.model_copy(update={"damping_ratio":
+                                                                  damping_ratio})})
+
+
+def to_core_record(model: RingDownRecordIn):
+    """The core's RingDownRecord (its validation: RecordError naming the record and field)."""
+    from dynamics.ring_down import record_from_dict
+
+    return record_from_dict(model.model_dump())
 
 
 def verdicts_to_dict(verdicts: tuple[HoleVerdict, ...]) -> dict:

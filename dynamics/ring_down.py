@@ -7,7 +7,8 @@ train (known force, the first blow's time in the record) or a tap (free decay af
 
 Formats (README, API.md):
 - JSON: one object `{"format": "rivetplan.ring_down", "version": 1, "name", "pose_rad": [3],
-  "sample_rate_hz", "sensor": {...}, "excitation": {...}, "samples_m_s2": [[ax, ay, az], ...]}`.
+  "sample_rate_hz", "sensor": {...}, "excitation": {...}, "samples_m_s2": [[ax, ay, az], ...]}`
+  and optionally `"t_s": [n]`, the sample times (checked against the sample rate).
 - CSV with a JSON header: the header object (the same keys but the samples) on the first line
   after "# ", then the column row `t_s,ax_m_s2,ay_m_s2,az_m_s2` (`t_s` optional), then one row
   per sample.
@@ -258,7 +259,7 @@ def record_from_dict(d: dict, samples=None, name: str | None = None) -> RingDown
                                      f"{FORMAT_VERSION}")
     if d.get("pose_rad") is None:
         raise _fail(name, "pose_rad", "has no pose")
-    if "sample_rate_hz" not in d:
+    if d.get("sample_rate_hz") is None:
         raise _fail(name, "sample_rate_hz", "has no sample rate")
     raw = d.get("samples_m_s2") if samples is None else samples
     if raw is None:
@@ -268,6 +269,14 @@ def record_from_dict(d: dict, samples=None, name: str | None = None) -> RingDown
         q = np.asarray(d["pose_rad"], dtype=float)
     except (TypeError, ValueError) as exc:
         raise _fail(name, "samples_m_s2", f"samples and pose must be numbers ({exc})") from exc
+    if d.get("t_s") is not None:
+        try:
+            t = np.asarray(d["t_s"], dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise _fail(name, "t_s", f"t_s must be numbers ({exc})") from exc
+        if t.shape != (x.shape[0],):
+            raise _fail(name, "t_s", f"t_s has {t.size} times for {x.shape[0]} samples")
+        _check_times(name, t, d["sample_rate_hz"])
     return RingDownRecord(name=name, q=q, sample_rate_hz=d["sample_rate_hz"], samples=x,
                           sensor=_sensor_from(name, d.get("sensor")),
                           excitation=_excitation_from(name, d.get("excitation")))

@@ -1,6 +1,6 @@
 """`rivetplan map`: build, describe, picture and interpret the vibration map.
 
-rivetplan map build --step-deg 10 [gun options] --out FILE
+rivetplan map build --step-deg 10 [gun options] [--robot robot.json] --out FILE
 rivetplan map info FILE
 rivetplan map slice --theta1-deg 90 --quantity peak_tip_deflection --out slice.png
 rivetplan map findings
@@ -16,7 +16,7 @@ import numpy as np
 
 from dynamics.findings import format_findings, paper_findings
 from dynamics.impact import Gun
-from dynamics.robot import paper_robot
+from dynamics.robot_file import builtin_robot, map_fingerprint, read_robot_file
 from dynamics.vibration_map import (
     DEFAULT_STEP_DEG,
     FIELDS,
@@ -58,6 +58,10 @@ def register(subparsers) -> None:
     build.add_argument(
         "--workers", type=int, default=None, help="processes (default: every core for large grids)"
     )
+    build.add_argument("--robot", type=Path, default=None,
+                       help="robot file (e.g. from `rivetplan identify`); its damping ratio is "
+                            "the gun's unless --damping-ratio is given (default: the paper's "
+                            "robot)")
     build.add_argument("--no-progress", action="store_true", help="no progress bar")
     build.add_argument("--out", type=Path, required=True, help="map file to write (.npz)")
     build.set_defaults(run=run_build)
@@ -108,9 +112,11 @@ class ProgressBar:
         self.stream.flush()
 
 
-def _gun(args) -> Gun:
+def _gun(args, damping_ratio: float | None = None) -> Gun:
     given = {field: getattr(args, field) for _, field, _, _ in GUN_OPTIONS}
     given = {k: v for k, v in given.items() if v is not None}
+    if damping_ratio is not None:
+        given.setdefault("damping_ratio", damping_ratio)
     if args.direction is not None:
         given["direction"] = np.array(args.direction)
     return Gun(**given)
@@ -122,10 +128,11 @@ def _load(path: Path | None) -> VibrationMap:
 
 def run_build(args) -> int:
     grid = MapGrid.from_step_deg(args.step_deg)
-    gun = _gun(args)
+    rf = builtin_robot() if args.robot is None else read_robot_file(args.robot)
+    gun = _gun(args, rf.damping_ratio)
     bar = None if args.no_progress else ProgressBar()
     start = time.perf_counter()
-    vmap = build_map(paper_robot(), gun, grid, workers=args.workers, progress=bar)
+    vmap = build_map(rf.robot, gun, grid, workers=args.workers, progress=bar)
     if bar is not None:
         bar.close()
     vmap.save(args.out)
@@ -133,7 +140,8 @@ def run_build(args) -> int:
     print(
         f"built {grid.n_poses} poses ({' x '.join(map(str, grid.counts))}, step "
         f"{args.step_deg:g} deg) in {vmap.build_seconds:.2f} s; wrote {args.out} "
-        f"({args.out.stat().st_size / 1e6:.2f} MB) after {elapsed:.2f} s"
+        f"({args.out.stat().st_size / 1e6:.2f} MB) after {elapsed:.2f} s; robot "
+        f"{rf.robot.name}, fingerprint {map_fingerprint(args.out)}"
     )
     return 0
 
@@ -153,6 +161,7 @@ def run_info(args) -> int:
         f"robot:     {r['name']}: masses {r['masses']} kg, lengths {r['lengths']} m, "
         f"stiffness {r['stiffness']} N m/rad"
     )
+    print(f"fingerprint: {map_fingerprint(args.file)} (robot dynamics and damping ratio)")
     print(
         f"gun:       {g['force_n']:g} N along {meta['push_direction']} "
         f"(direction {'given' if g['direction'] is not None else 'default'}), "

@@ -17,8 +17,10 @@ def run(args) -> int:
     import uvicorn
 
     from app.config import Settings
+    from app.main import load_robot
 
     settings = Settings()  # read once here, so a bad variable fails before uvicorn starts
+    load_robot(settings)  # a robot file whose map does not match: one line, no server
     uvicorn.run("app.main:create_app", factory=True, host=args.host, port=args.port,
                 workers=args.workers, log_level=settings.log_level.lower(),
                 timeout_graceful_shutdown=int(settings.time_limit_s) + 5)

@@ -7,7 +7,7 @@ import math
 from fastapi import APIRouter, Depends
 
 from app.routes.deps import POST_ERRORS, State, error_responses, guard_post
-from app.schemas import PoseAnalysis, PoseRequest, to_core_gun
+from app.schemas import PoseAnalysis, PoseRequest, to_core_gun, with_robot_damping
 from dynamics.errors import InvalidParameterError
 from dynamics.pose_analysis import analyse_pose
 
@@ -28,6 +28,7 @@ def _non_finite(value, path: str) -> str | None:
 @router.post("/v1/analysis/pose", response_model=PoseAnalysis,
              responses=error_responses(*POST_ERRORS), dependencies=[Depends(guard_post)])
 def analyse(body: PoseRequest, state: State) -> dict:
+    body = with_robot_damping(body, state.damping_ratio)
     result = analyse_pose(state.robot, body.q, body.qd, body.qdd, to_core_gun(body.gun)).to_dict()
     where = _non_finite(result, "")
     if where is not None:

@@ -18,6 +18,7 @@ from app.store import Store
 from dynamics import vibration_map
 from dynamics.errors import MapFileError
 from dynamics.robot import RobotModel
+from dynamics.robot_file import RobotFile, builtin_robot
 from planner.pattern import pattern_from_dict
 
 logger = logging.getLogger(__name__)
@@ -78,6 +79,12 @@ class ServiceState:
     maps: MapHolder
     runner: Any  # app.routes.plan_runner.PlanRunner
     workers_ready: threading.Event = field(default_factory=threading.Event)  # warm-up done
+    robot_file: RobotFile = field(default_factory=builtin_robot)  # robot, zeta, fingerprint
+
+    @property
+    def damping_ratio(self) -> float:
+        """The robot's modal damping: the default of every request's gun."""
+        return self.robot_file.damping_ratio
 
 
 def service(request: Request) -> ServiceState:
@@ -114,7 +121,8 @@ ERROR_DESCRIPTIONS = {
     401: "unauthorized: an API key is configured and the request lacks it",
     404: "not_found: no such plan",
     409: "not_done: the plan is still running or has failed",
-    413: "too_large: body over the size limit, or more holes than allowed",
+    413: "too_large: body over the size limit, or more holes (or ring-down records, or samples "
+         "in one record) than allowed",
     415: "unsupported_media_type: the body is not JSON",
     422: "invalid_request (the body or a parameter does not validate; one detail per field), "
          "or unreachable / infeasible (nothing can be planned)",

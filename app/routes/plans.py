@@ -21,6 +21,7 @@ from app.schemas import (
     TrajectoryDownload,
     plan_body,
     to_core_plan_request,
+    with_robot_damping,
 )
 from app.store import STALE_GRACE_S, PlanRecord, decode_trajectory
 from planner.trajectory import MAX_RATE_HZ, MIN_RATE_HZ, PlanTrajectory
@@ -95,6 +96,7 @@ def _done(state: ServiceState, plan_id: str) -> PlanRecord:
              dependencies=[Depends(guard_post)])
 def create_plan(body: PlanRequest, response: Response, state: State) -> dict:
     s = state.settings
+    body = with_robot_damping(body, state.damping_ratio)
     request = to_core_plan_request(body, state.robot, s.max_holes, s.time_limit_s)
     echo = plan_request_to_dict(request)
     vmap = state.maps.get()

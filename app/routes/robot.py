@@ -1,4 +1,4 @@
-"""GET /v1/robot: the robot model in use."""
+"""GET /v1/robot: the robot model in use, which robot file it is and its fingerprint."""
 
 from __future__ import annotations
 
@@ -12,4 +12,4 @@ router = APIRouter(tags=["robot"])
 
 @router.get("/v1/robot", response_model=Robot)
 def get_robot(state: State) -> dict:
-    return robot_to_dict(state.robot)
+    return robot_to_dict(state.robot, state.robot_file)
