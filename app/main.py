@@ -24,8 +24,13 @@ from app.routes import analysis, health, identify, maps, plans, robot, suitabili
 from app.routes.deps import MapHolder, ServiceState
 from app.routes.plan_runner import PlanRunner
 from app.store import Store
-from dynamics.robot_file import RobotFile, builtin_robot, check_map_matches, read_robot_file
-from dynamics.vibration_map import DEFAULT_MAP
+from dynamics.robot_file import (
+    RobotFile,
+    builtin_robot,
+    check_map_matches,
+    read_robot_file,
+    shipped_map_path,
+)
 from planner import plan as planner_plan
 
 logger = logging.getLogger(__name__)
@@ -50,14 +55,6 @@ def _warm_pool(robot, done: threading.Event) -> None:
         logger.exception("could not start the planner's worker processes ahead of time")
     finally:
         done.set()
-
-
-def shipped_map_path():
-    """The path of the map that ships in the package."""
-    import importlib.resources
-    from pathlib import Path
-
-    return Path(str(importlib.resources.files("dynamics").joinpath(DEFAULT_MAP)))
 
 
 def load_robot(settings: Settings) -> RobotFile:

@@ -185,6 +185,15 @@ def write_robot_file(path: str | os.PathLike, rf: RobotFile) -> None:
         raise
 
 
+def shipped_map_path() -> Path:
+    """The path of the vibration map that ships in the package (the builtin robot's)."""
+    import importlib.resources
+
+    from dynamics.vibration_map import DEFAULT_MAP
+
+    return Path(str(importlib.resources.files("dynamics").joinpath(DEFAULT_MAP)))
+
+
 def map_fingerprint(path: str | os.PathLike) -> str:
     """The fingerprint of the robot and damping a map file was built for (metadata only)."""
     path = Path(path)
