@@ -29,9 +29,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+OWN_PARSER = ("identify",)  # commands that parse the rest of the line themselves
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace:
+    """Global options, then the command; a command in OWN_PARSER gets the rest verbatim (so
+    that `identify --out F RECORDS...` and `identify simulate ...` both reach its parsers)."""
+    i = 0
+    while i < len(argv) and argv[i].startswith("-"):
+        i += 1 if "=" in argv[i] or argv[i] in ("-h", "--help") else 2
+    if i < len(argv) and argv[i] in OWN_PARSER:
+        args = parser.parse_args(argv[: i + 1] + ["--"])
+        args.argv = argv[i + 1:]
+        return args
+    return parser.parse_args(argv)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = _parse(parser, list(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
     try:
         return int(args.run(args) or 0)
