@@ -1,0 +1,121 @@
+"""The chain end to end, as far as it exists: identify a truth from simulated records, plan the
+flat example with the calibrated robot (and its zeta), and replay the plan on the truth's model:
+the residual tip amplitude at every firing, against the 0.05 mm tolerance. Beside it: the plan
+made with the paper's (uncalibrated) parameters replayed on the same truth, and the nominal plan
+made with the truth's own parameters (the best any identification could do).
+
+The plan's `robust` option (the identified band as its default) is not in this branch; when it
+is, plan with it here too. The replay uses the planner's own model of record as it stands
+(modes frozen at each move's target, MODEL.md), so it changes with that model.
+
+    nice python bench/identify_chain.py [--truths 3] [--seed 100] [--timing ocp]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from dynamics.blow_train import free_vibration
+from dynamics.identify import calibrate
+from dynamics.identify_poses import acceptance_records
+from dynamics.impact import Gun
+from dynamics.response import (
+    impact_end_state,
+    motion_response,
+    residual_from_state,
+    target_modes,
+)
+from dynamics.robot import paper_robot
+from dynamics.vibration_map import default_map
+from planner.pattern import pattern_from_dict
+from planner.plan import plan
+from planner.request import PlanOptions, PlanRequest
+from planner.trajectory import DwellSegment, MoveSegment
+
+FLAT = Path(__file__).resolve().parent.parent / "examples" / "flat_panel.json"
+TOLERANCE_M = 5e-5
+
+
+def plan_flat(robot, zeta: float, timing: str):
+    d = json.loads(FLAT.read_text())
+    d["gun"] = {**d.get("gun", {}), "damping_ratio": zeta}
+    pattern = pattern_from_dict(d, 5000)
+    req = PlanRequest.for_robot(robot, pattern, options=PlanOptions(timing=timing))
+    return plan(req, robot, default_map())
+
+
+def replay(result, truth, zeta: float) -> np.ndarray:
+    """Residual tip amplitude [m] of the truth at every firing of `result`'s plan, shape (h,)."""
+    delta, delta_dot = np.zeros(3), np.zeros(3)
+    arrival = None
+    fired = []
+    for seg in result.trajectory.segments:
+        if isinstance(seg, MoveSegment):
+            tm = target_modes(truth, seg.move.request.target_q)
+            own = motion_response(tm, zeta, seg.move.profile.knots, seg.move.profile.qdd)
+            sigma, wd = zeta * tm.omega, tm.omega * math.sqrt(1 - zeta**2)
+            eta0, etad0 = tm.participation @ delta, tm.participation @ delta_dot
+            fx, fv = free_vibration(eta0, etad0, tm.omega, sigma, wd, seg.duration)
+            arrival = (tm, residual_from_state(tm, zeta, own.eta + fx, own.eta_dot + fv))
+            delta = tm.shapes @ (own.eta + fx)
+            delta_dot = tm.shapes @ (own.eta_dot + fv)
+        elif isinstance(seg, DwellSegment):
+            tm, res = arrival
+            fired.append(float(res.envelope(seg.settle_s)))
+            sigma, wd = zeta * tm.omega, tm.omega * math.sqrt(1 - zeta**2)
+            ex, ev = free_vibration(res.eta, res.eta_dot, tm.omega, sigma, wd, seg.duration)
+            gun = replace(seg.gun, damping_ratio=zeta) if isinstance(seg.gun, Gun) else seg.gun
+            end_d, end_v = impact_end_state(truth, seg.q[None], gun, seg.e[None])
+            delta = ex @ tm.shapes.T + end_d[0]
+            delta_dot = ev @ tm.shapes.T + end_v[0]
+    return np.array(fired)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--truths", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=100)
+    ap.add_argument("--timing", default="ocp")
+    args = ap.parse_args(argv)
+    base = paper_robot()
+    print(f"flat example, timing {args.timing}, tolerance {TOLERANCE_M * 1e3:g} mm; firings within "
+          "tolerance on the truth's model, and the plan's cycle")
+    for i in range(args.truths):
+        rng = np.random.default_rng(args.seed + i)
+        truth = replace(base, name="truth", stiffness=base.stiffness * rng.uniform(0.75, 1.25, 3))
+        zeta = float(rng.uniform(0.01, 0.04))
+        t0 = time.perf_counter()
+        cal = calibrate(acceptance_records(truth, zeta, rng=rng), base)
+        t_id = time.perf_counter() - t0
+        print(f"truth {i}: K/K_paper = {np.round(truth.stiffness / base.stiffness, 3).tolist()}, "
+              f"zeta {zeta:.4f}; identified in {t_id:.1f} s: K error "
+              f"{np.round(100 * (cal.stiffness / truth.stiffness - 1), 3).tolist()} %, zeta "
+              f"error {100 * (cal.damping_ratio / zeta - 1):.2f} %, band "
+              f"{np.round(cal.band.stiffness_rel * 100, 3).tolist()} %")
+        rows = (("paper parameters (not identified)", base, 0.02),
+                ("calibrated robot file", cal.robot, cal.damping_ratio),
+                ("truth's own parameters (nominal)", truth, zeta))
+        for label, robot, z in rows:
+            t0 = time.perf_counter()
+            res = plan_flat(robot, z, args.timing)
+            amp = replay(res, truth, zeta)
+            own = replay(res, robot, z)  # the planner's own view (sanity: all within)
+            ok = np.mean(amp <= TOLERANCE_M * (1 + 1e-6))
+            ok5 = np.mean(amp <= TOLERANCE_M * 1.05)
+            print(f"  {label:<36} {100 * ok:6.1f} % of {amp.size} firings within (within "
+                  f"1.05x: {100 * ok5:5.1f} %); worst {amp.max() * 1e3:.4f} mm (planner's own "
+                  f"view {own.max() * 1e3:.4f} mm); "
+                  f"cycle {res.summary.cycle_time_s:.1f} s; planned in "
+                  f"{time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
