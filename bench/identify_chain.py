@@ -101,6 +101,7 @@ def main(argv=None) -> int:
               f"{np.round(cal.band.stiffness_rel * 100, 3).tolist()} %")
         rows = (("paper parameters (not identified)", base, 0.02),
                 ("calibrated robot file", cal.robot, cal.damping_ratio),
+                ("calibrated, zeta at its 95 % low end", cal.robot, cal.band.damping_ratio[0]),
                 ("truth's own parameters (nominal)", truth, zeta))
         for label, robot, z in rows:
             t0 = time.perf_counter()
