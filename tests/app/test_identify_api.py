@@ -182,3 +182,12 @@ def test_cli_truth_simulate_plot(tmp_path, capsys):
     assert cli.main(["identify", "plot", str(files[0]), "--robot", str(truth),
                      "--out", str(tmp_path / "p.png")]) == 0
     assert (tmp_path / "p.png").read_bytes().startswith(PNG)
+
+
+def test_requests_that_leave_out_zeta_get_the_robots():
+    from app.schemas import PoseRequest, with_robot_damping
+
+    left_out = with_robot_damping(PoseRequest(q=[0.0, -0.7, 1.5]), 0.031)
+    assert left_out.gun.damping_ratio == 0.031
+    given = PoseRequest.model_validate({"q": [0.0, -0.7, 1.5], "gun": {"damping_ratio": 0.02}})
+    assert with_robot_damping(given, 0.031).gun.damping_ratio == 0.02
