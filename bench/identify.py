@@ -46,6 +46,8 @@ def main(argv=None) -> int:
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
         warn += bool(cal.warnings)
+        for w in cal.warnings:
+            print(f"  truth {args.seed + i}: warning: {w}")
         k_err.append(cal.stiffness / robot.stiffness - 1)
         z_err.append(cal.damping_ratio / zeta - 1)
         q = np.array([r.q for r in records])
