@@ -5,8 +5,9 @@ Method (justified in README, "Identification"): a time-domain, separable nonline
 fit (variable projection, scipy.optimize.least_squares) of the record's exact model, started
 from the peaks of its spectrum (scipy.signal.periodogram, scipy.signal.find_peaks).
 - blows: each mode contributes r_i g_i(t; w_i, zeta_i), g_i the exact acceleration of a unit
-  modal oscillator driven by the record's (known) half-sine blow train (`BlowTrain`), r_i (3,)
-  a free residue vector in the sensor's axes;
+  modal oscillator driven by the record's (known) half-sine blow train, r_i (3,)
+  a free residue vector in the sensor's axes (`train_acceleration`, the closed form of
+  `BlowTrain` for one mode);
 - tap: each mode contributes the free decay e^{-zeta w t} (A_i cos w_d t + B_i sin w_d t);
 plus a constant per axis (the accelerometer's offset and gravity). The residues enter linearly
 and are eliminated by a linear least-squares solve at every step, so the nonlinear search is over
@@ -30,7 +31,6 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.signal import find_peaks, periodogram
 
-from dynamics.blow_train import BlowTrain
 from dynamics.errors import InvalidParameterError
 from dynamics.ring_down import RecordError, RingDownRecord
 
@@ -93,6 +93,44 @@ def _segment(record: RingDownRecord) -> tuple[np.ndarray, np.ndarray]:
     return t[keep], record.samples[keep]
 
 
+def train_acceleration(tau: np.ndarray, f_hz: float, zeta: float, gun) -> np.ndarray:
+    """Acceleration of a unit-mass modal oscillator (f_hz, zeta) driven from rest by the gun's
+    unit half-sine blow train, at times tau [s] from the first blow (shape (m,)), closed form.
+
+    The same response as `BlowTrain.state` (the tests hold it to that), written for one mode
+    at many times: the blows that have ended add up as a geometric series of free decays,
+    the blow in progress as its forced solution, so no recursion over blows is needed.
+    """
+    w0 = 2 * math.pi * f_hz
+    sigma, wd = zeta * w0, w0 * math.sqrt(1 - zeta * zeta)
+    lam = complex(-sigma, wd)
+    big, width, period, blows = math.pi / gun.pulse_width_s, gun.pulse_width_s, \
+        gun.period_s, gun.blows
+    den = (w0**2 - big**2) ** 2 + (2 * sigma * big) ** 2
+    ap, bp = (w0**2 - big**2) / den, -2 * sigma * big / den  # x_p = ap sin + bp cos
+
+    def amp(x0, v0):  # x(t) = Re(A e^{lam t}) for a free decay from (x0, v0)
+        return complex(x0, -(v0 + sigma * x0) / wd)
+
+    a_h = amp(-bp, -ap * big)  # the pulse's homogeneous part, from rest
+    e_w = np.exp(lam * width)
+    x_e = ap * math.sin(big * width) + bp * math.cos(big * width) + (a_h * e_w).real
+    v_e = big * (ap * math.cos(big * width) - bp * math.sin(big * width)) + (a_h * lam * e_w).real
+    a_e = amp(x_e, v_e)
+    tau = np.asarray(tau, dtype=float)
+    n = np.floor(tau / period)
+    phase = tau - n * period
+    in_pulse = (phase < width) & (n < blows) & (tau >= 0)
+    ended = np.clip(n + (phase >= width), 0, blows)
+    geo = (np.exp(lam * (tau - width)) - np.exp(lam * (tau - width - ended * period))) / (
+        1 - np.exp(-lam * period))
+    acc = (a_e * lam**2 * geo).real
+    ph = np.where(in_pulse, phase, 0.0)
+    forced = -big**2 * (ap * np.sin(big * ph) + bp * np.cos(big * ph)) + (
+        a_h * lam**2 * np.exp(lam * ph)).real
+    return np.where(tau >= 0, acc + np.where(in_pulse, forced, 0.0), 0.0)
+
+
 class _Basis:
     """Columns whose span is the record's model for modes (f_hz, zeta), shape (m, k); each
     mode's column is cached, so that a finite-difference step in one mode recomputes one."""
@@ -109,8 +147,7 @@ class _Basis:
         tau, ex = self.tau, self.record.excitation
         w = 2 * math.pi * f
         if ex.kind == "blows":
-            train = BlowTrain(np.array([[w]]), z, ex.gun)
-            cols = [train.state(tau[None, :])[2][0, :, 0]]
+            cols = [train_acceleration(tau, f, z, ex.gun)]
         else:
             decay = np.exp(-z * w * tau)
             wd = w * math.sqrt(1 - z * z)

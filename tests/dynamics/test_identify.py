@@ -101,3 +101,17 @@ def test_acceptance_poses_are_well_conditioned():
     assert cond["stiffness"] < 2 and cond["with_tool_mass"] < 20
     f = modal_analysis(BASE, ACCEPTANCE_POSES).frequencies_hz
     assert np.all(f[:, 1:] / f[:, :-1] > 1.3)
+
+
+@pytest.mark.parametrize("f_hz, zeta", [(12.3, 0.01), (57.7, 0.04), (130.0, 0.02)])
+def test_closed_form_train_acceleration_is_blow_trains(f_hz, zeta):
+    from dynamics.blow_train import BlowTrain
+    from dynamics.impact import Gun
+    from dynamics.modal_fit import train_acceleration
+
+    gun, t = Gun(), np.arange(-5, 1500) / 1000.0
+    ref = BlowTrain(np.array([[2 * np.pi * f_hz]]), zeta, gun).state(
+        np.maximum(t, 0)[None, :])[2][0, :, 0]
+    ref[t < 0] = 0.0
+    np.testing.assert_allclose(train_acceleration(t, f_hz, zeta, gun), ref,
+                               atol=1e-12 * np.abs(ref).max())
