@@ -5,8 +5,8 @@ made with the paper's (uncalibrated) parameters replayed on the same truth, and 
 made with the truth's own parameters (the best any identification could do).
 
 The plan's `robust` option (the identified band as its default) is not in this branch; when it
-is, plan with it here too. The replay uses the planner's own model of record as it stands
-(modes frozen at each move's target, MODEL.md), so it changes with that model.
+is, plan with it here too. The replay uses the model of record as main has it
+(dynamics.propagation, piecewise-frozen modes along each move; MODEL.md).
 
     nice python bench/identify_chain.py [--truths 3] [--seed 100] [--timing ocp]
 """
@@ -15,23 +15,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from dynamics.blow_train import free_vibration
 from dynamics.identify import calibrate
 from dynamics.identify_poses import acceptance_records
-from dynamics.impact import Gun
-from dynamics.response import (
-    impact_end_state,
-    motion_response,
-    residual_from_state,
-    target_modes,
-)
+from dynamics.propagation import free_transition, motion_vibration, pose_modes, tip_envelope
+from dynamics.response import impact_end_state
 from dynamics.robot import paper_robot
 from dynamics.vibration_map import default_map
 from planner.pattern import pattern_from_dict
@@ -47,34 +40,28 @@ def plan_flat(robot, zeta: float, timing: str):
     d = json.loads(FLAT.read_text())
     d["gun"] = {**d.get("gun", {}), "damping_ratio": zeta}
     pattern = pattern_from_dict(d, 5000)
-    req = PlanRequest.for_robot(robot, pattern, options=PlanOptions(timing=timing))
+    req = PlanRequest.for_robot(robot, pattern, options=PlanOptions(timing=timing, time_limit_s=900.0))
     return plan(req, robot, default_map())
 
 
 def replay(result, truth, zeta: float) -> np.ndarray:
-    """Residual tip amplitude [m] of the truth at every firing of `result`'s plan, shape (h,)."""
-    delta, delta_dot = np.zeros(3), np.zeros(3)
-    arrival = None
+    """Residual tip amplitude [m] of the truth at every firing of `result`'s plan, shape (h,):
+    the model of record (dynamics.propagation: modes follow q(t) along each move) carried from
+    segment to segment, free decay at the hole until the planned first blow, then the dwell's
+    free decay plus the blow train's ringing (the recoil -e F), all with the truth's robot and
+    zeta, and the plan's own timing."""
+    x = np.zeros(6)
     fired = []
     for seg in result.trajectory.segments:
         if isinstance(seg, MoveSegment):
-            tm = target_modes(truth, seg.move.request.target_q)
-            own = motion_response(tm, zeta, seg.move.profile.knots, seg.move.profile.qdd)
-            sigma, wd = zeta * tm.omega, tm.omega * math.sqrt(1 - zeta**2)
-            eta0, etad0 = tm.participation @ delta, tm.participation @ delta_dot
-            fx, fv = free_vibration(eta0, etad0, tm.omega, sigma, wd, seg.duration)
-            arrival = (tm, residual_from_state(tm, zeta, own.eta + fx, own.eta_dot + fv))
-            delta = tm.shapes @ (own.eta + fx)
-            delta_dot = tm.shapes @ (own.eta_dot + fv)
+            x = motion_vibration(truth, zeta, seg.move.profile, x0=x).final
         elif isinstance(seg, DwellSegment):
-            tm, res = arrival
-            fired.append(float(res.envelope(seg.settle_s)))
-            sigma, wd = zeta * tm.omega, tm.omega * math.sqrt(1 - zeta**2)
-            ex, ev = free_vibration(res.eta, res.eta_dot, tm.omega, sigma, wd, seg.duration)
-            gun = replace(seg.gun, damping_ratio=zeta) if isinstance(seg.gun, Gun) else seg.gun
-            end_d, end_v = impact_end_state(truth, seg.q[None], gun, seg.e[None])
-            delta = ex @ tm.shapes.T + end_d[0]
-            delta_dot = ev @ tm.shapes.T + end_v[0]
+            modes = pose_modes(truth, np.asarray(seg.q)[None])
+            at_fire = free_transition(modes, zeta, [seg.settle_s])[0] @ x
+            fired.append(float(tip_envelope(modes, zeta, at_fire[None])[0]))
+            gun = replace(seg.gun, damping_ratio=zeta)
+            end_d, end_v = impact_end_state(truth, np.asarray(seg.q)[None], gun, seg.e[None])
+            x = free_transition(modes, zeta, [seg.duration])[0] @ x + np.r_[end_d[0], end_v[0]]
     return np.array(fired)
 
 
