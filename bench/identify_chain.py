@@ -40,7 +40,8 @@ def plan_flat(robot, zeta: float, timing: str):
     d = json.loads(FLAT.read_text())
     d["gun"] = {**d.get("gun", {}), "damping_ratio": zeta}
     pattern = pattern_from_dict(d, 5000)
-    req = PlanRequest.for_robot(robot, pattern, options=PlanOptions(timing=timing, time_limit_s=900.0))
+    opts = PlanOptions(timing=timing, time_limit_s=900.0)
+    req = PlanRequest.for_robot(robot, pattern, options=opts)
     return plan(req, robot, default_map())
 
 
