@@ -201,7 +201,7 @@ def run_findings(args) -> int:
 
     vmap = _load(args.map)
     print(format_findings(paper_findings(vmap, n_moves=args.moves, seed=args.seed)))
-    region = suitable_region(paper_robot(), vmap, step_m=args.region_step_m)
+    region = suitable_region(builtin_robot().robot, vmap, step_m=args.region_step_m)
     print(region_text(region))
     if args.region_png is not None:
         from app.advice_plots import region_png
