@@ -11,6 +11,7 @@ constructors, so no rule is written twice. Defaults are read from the core's typ
 from __future__ import annotations
 
 import math
+from dataclasses import asdict
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
@@ -25,6 +26,7 @@ from planner.advice.blow_rate import RateSweep as CoreRateSweep
 from planner.advice.placement import PlacementWeights as CorePlacementWeights
 from planner.advice.region import RegionError as CoreRegionError
 from planner.advice.region import SearchRegion as CoreSearchRegion
+from planner.band import Band as CoreBand
 from planner.pattern import HolePattern as CoreHolePattern
 from planner.pattern import pattern_from_dict
 from planner.request import ORDERINGS, TIMINGS
@@ -100,11 +102,22 @@ class Limits(_In):
 
 
 class RobustBand(_In):
-    stiffness_rel: float = Field(0.05, ge=0.0, lt=0.9,
-                                 description="each joint's stiffness within (1 +- this) of the "
-                                             "model's")
-    zeta_min: float = Field(0.015, ge=0.0, lt=1.0, description="lowest modal damping ratio")
-    zeta_max: float = Field(0.03, ge=0.0, lt=1.0, description="highest modal damping ratio")
+    """Fields left out come from the robot's identification when the service runs an
+    identified robot file (RIVETPLAN_ROBOT_FILE), else from the defaults +-5 %, 0.015-0.03."""
+
+    stiffness_rel: Annotated[float, Field(ge=0.0, lt=0.9)] | Annotated[
+        list[Annotated[float, Field(ge=0.0, lt=0.9)]], Field(min_length=3, max_length=3)
+    ] | None = Field(None, description="each joint's stiffness within (1 +- this) of the "
+                                       "model's: one value, or one per joint")
+    zeta_min: float | None = Field(None, ge=0.0, lt=1.0, description="lowest modal damping "
+                                                                       "ratio")
+    zeta_max: float | None = Field(None, ge=0.0, lt=1.0, description="highest modal damping "
+                                                                       "ratio")
+
+    def to_core(self, identified: dict | None) -> CoreBand:
+        base = CoreBand() if identified is None else CoreBand.from_identification(identified)
+        given = {k: v for k, v in self.model_dump().items() if v is not None}
+        return CoreBand(**{**asdict(base), **given})
 
 
 class PlanOptions(_In):
@@ -548,15 +561,18 @@ def to_core_pattern(model: HolePattern, max_holes: int) -> CoreHolePattern:
 
 
 def to_core_plan_request(model: PlanRequest, robot: RobotModel, max_holes: int,
-                         max_time_limit_s: float) -> CorePlanRequest:
+                         max_time_limit_s: float, band: dict | None = None) -> CorePlanRequest:
     """The core's plan request; limits and start pose default to the robot's, the time limit
-    is capped to the service's."""
+    is capped to the service's; `band` is the robot's identified band (the default of the
+    robust option), if any."""
     pattern = to_core_pattern(model, max_holes)
     given = model.limits.model_dump()
     limits = CoreLimits(**{k: robot.limits.to_dict()[k] if v is None else v
                            for k, v in given.items()})
     options = model.options.model_dump()
     options["time_limit_s"] = min(options["time_limit_s"], max_time_limit_s)
+    robust = model.options.robust
+    options["robust"] = None if robust is None else robust.to_core(band)
     return CorePlanRequest.for_robot(robot, pattern, limits, model.start_q,
                                      CorePlanOptions(**options))
 

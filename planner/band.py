@@ -30,14 +30,19 @@ from dynamics.robot import RobotModel
 @dataclass(frozen=True)
 class Band:
     """Stiffness within (1 +- stiffness_rel) of the model's, per joint and independently, and
-    a modal damping ratio in [zeta_min, zeta_max]."""
+    a modal damping ratio in [zeta_min, zeta_max]. stiffness_rel : float, or one per joint
+    (3,) (an identification's intervals, `dynamics.identify`)."""
 
-    stiffness_rel: float = 0.05
+    stiffness_rel: float | tuple[float, float, float] = 0.05
     zeta_min: float = 0.015
     zeta_max: float = 0.03
 
     def __post_init__(self):
-        if not (0.0 <= self.stiffness_rel < 0.9 and math.isfinite(self.stiffness_rel)):
+        rel = np.asarray(self.stiffness_rel, dtype=float)
+        if rel.ndim == 1:
+            object.__setattr__(self, "stiffness_rel", tuple(float(v) for v in rel))
+        if rel.shape not in ((), (3,)) or not (
+                np.all(np.isfinite(rel)) and np.all(rel >= 0.0) and np.all(rel < 0.9)):
             raise InvalidParameterError(
                 f"robust.stiffness_rel must be in [0, 0.9), got {self.stiffness_rel!r}",
                 [{"field": "robust.stiffness_rel", "value": self.stiffness_rel}])
@@ -48,18 +53,25 @@ class Band:
                 [{"field": "robust.zeta_min", "value": self.zeta_min},
                  {"field": "robust.zeta_max", "value": self.zeta_max}])
 
+    @classmethod
+    def from_identification(cls, band: dict) -> Band:
+        """The band of a robot file's identification (`dynamics.robot_file.RobotFile.band`):
+        its per-joint stiffness intervals and its damping interval."""
+        low, high = band["damping_ratio"]
+        return cls(tuple(band["stiffness_rel"]), float(low), float(high))
+
     def corners(self, robot: RobotModel, zeta: float) -> tuple[np.ndarray, np.ndarray]:
         """The nominal model and the band's 16 corners: (zetas (17,), stiffnesses (17, 3))."""
         signs = np.array(list(product((-1.0, 1.0), repeat=3)))
-        stiff = robot.stiffness * (1.0 + self.stiffness_rel * signs)
+        stiff = robot.stiffness * (1.0 + np.asarray(self.stiffness_rel) * signs)
         zetas = [zeta] + [self.zeta_min] * 8 + [self.zeta_max] * 8
         return np.array(zetas), np.vstack([robot.stiffness, stiff, stiff])
 
     def draws(self, robot: RobotModel, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """n models drawn uniformly from the band: (zetas (n,), stiffnesses (n, 3))."""
         rng = np.random.default_rng(seed)
-        stiff = robot.stiffness * (1.0 + rng.uniform(-self.stiffness_rel, self.stiffness_rel,
-                                                     size=(n, 3)))
+        rel = np.broadcast_to(np.asarray(self.stiffness_rel, dtype=float), (3,))
+        stiff = robot.stiffness * (1.0 + rng.uniform(-rel, rel, size=(n, 3)))
         return rng.uniform(self.zeta_min, self.zeta_max, size=n), stiff
 
 

@@ -90,7 +90,8 @@ class PlanOptions:
 
     def to_dict(self) -> dict:
         d = dict(vars(self))
-        d["robust"] = None if self.robust is None else asdict(self.robust)
+        d["robust"] = None if self.robust is None else {
+            k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.robust).items()}
         return d
 
 

@@ -117,7 +117,8 @@ def _done(state: ServiceState, plan_id: str) -> PlanRecord:
 def create_plan(body: PlanRequest, response: Response, state: State) -> dict:
     s = state.settings
     body = with_robot_damping(body, state.damping_ratio)
-    request = to_core_plan_request(body, state.robot, s.max_holes, s.time_limit_s)
+    band = state.robot_file.band  # an identified robot: the default band of `robust`
+    request = to_core_plan_request(body, state.robot, s.max_holes, s.time_limit_s, band)
     echo = plan_request_to_dict(request)
     vmap = state.maps.get()
     background = not request.options.wait or len(request.pattern) > s.background_above_holes

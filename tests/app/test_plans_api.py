@@ -272,3 +272,28 @@ def test_a_small_ocp_plan(client):
     r = client.post("/v1/plans", json={**example(3), "options": {"timing": "ocp"}})
     assert r.status_code == 201, r.text
     assert {h["move_backend"] for h in r.json()["holes"]} <= {"ocp", "ruckig", "toppra"}
+
+
+def test_robust_option_fires_on_the_bands_worst_case():
+    """options.robust: {} plans with the default band; a band the request gives is used as
+    given; both come back in the request as understood, and the robust plan waits longer."""
+    from fastapi.testclient import TestClient  # noqa: PLC0415
+
+    from app.main import create_app  # noqa: PLC0415
+
+    body = {"holes": [{"id": f"h{i}", "position": [0.75, 0.025 * i, 0.0]} for i in range(3)],
+            "options": {"timing": "ruckig"}}
+    with TestClient(create_app()) as c:
+        plain = c.post("/v1/plans", json=body)
+        robust = c.post("/v1/plans", json={**body, "options": {"timing": "ruckig",
+                                                                 "robust": {}}})
+        given = c.post("/v1/plans", json={**body, "options": {
+            "timing": "ruckig", "robust": {"stiffness_rel": [0.01, 0.02, 0.03]}}})
+        bad = c.post("/v1/plans", json={**body, "options": {"robust": {"zeta_min": 2}}})
+    assert plain.status_code == robust.status_code == given.status_code == 201, robust.text
+    assert robust.json()["request"]["options"]["robust"] == {
+        "stiffness_rel": 0.05, "zeta_min": 0.015, "zeta_max": 0.03}
+    assert given.json()["request"]["options"]["robust"]["stiffness_rel"] == [0.01, 0.02, 0.03]
+    assert (robust.json()["summary"]["cycle_time_s"]
+            > plain.json()["summary"]["cycle_time_s"])
+    assert bad.status_code == 422
