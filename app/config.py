@@ -15,14 +15,20 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_BACKGROUND_ABOVE_HOLES | 200 | larger plans answer 202 and run in the background |
 | RIVETPLAN_GZIP_MIN_BYTES | 1000 | responses at least this large are gzipped when accepted |
 | RIVETPLAN_WARM_POOL | true | start the workers of large plans (and their solvers) at start-up |
+| RIVETPLAN_JOINT_NAMES | the robot model's (j1,j2,j3) | joint names of the downloads, `a,b,c` |
+| RIVETPLAN_BASE_FRAME | base_link | frame_id of the joint_trajectory download's header |
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 from pydantic import Field, field_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from planner.errors import InvalidParameterError
+from planner.export import DEFAULT_FRAME_ID, check_joint_names
 
 
 def _default_data_dir() -> Path:
@@ -54,6 +60,24 @@ class Settings(BaseSettings):
     warm_pool: bool = Field(
         default=True, description="start the planner's worker processes and build their "
         "solvers at start-up, so that the first large plan does not wait for them")
+
+    joint_names: Annotated[tuple[str, ...] | None, NoDecode] = Field(
+        default=None, description="the downloads' joint names, j1..j3 in order (comma-"
+        "separated in the environment); default the robot model's")
+    base_frame: str = Field(default=DEFAULT_FRAME_ID, min_length=1,
+                            description="frame_id of the joint_trajectory download's header")
+
+    @field_validator("joint_names", mode="before")
+    @classmethod
+    def _split_names(cls, value):
+        if isinstance(value, str):
+            value = [] if value.strip() == "" else [n.strip() for n in value.split(",")]
+        if value is None or len(value) == 0:
+            return None
+        try:
+            return check_joint_names(value)
+        except InvalidParameterError as exc:
+            raise ValueError(exc.message) from None
 
     @field_validator("database_url", "map_file", "api_key", mode="before")
     @classmethod

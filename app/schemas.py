@@ -14,7 +14,7 @@ import math
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, RootModel
+from pydantic import BaseModel, ConfigDict, Field
 
 from dynamics.impact import Gun as CoreGun
 from dynamics.kinematics import BRANCHES
@@ -221,7 +221,10 @@ class Summary(_Out):
     n_rejected: int
     cycle_time_s: float
     motion_time_s: float
-    riveting_time_s: float
+    riveting_time_s: float = Field(description="the blow trains [s]")
+    settling_time_s: float = Field(description="waiting at the holes for the vibration to "
+                                   "settle before the first blow [s]; cycle_time_s = "
+                                   "motion_time_s + settling_time_s + riveting_time_s")
     max_abs_torque_nm: Vec3 = Field(description="of tau_total (rigid + impact)")
     max_abs_rigid_torque_nm: Vec3 = Field(description="of tau_rigid, held to the limits")
     max_tip_deflection_m: float
@@ -260,46 +263,79 @@ class PlanList(_Out):
     plans: list[PlanListItem]
 
 
-class TrajectoryColumns(_Out):
-    """format=json"""
+class HoleEvent(_Out):
+    """When the gun works at one planned hole, on the trajectory's clock (time_from_start)."""
 
-    joint_names: list[str]
+    index: int = Field(ge=0, description="position in the order (the `hole` channel)")
+    id: str
+    arrival_s: float = Field(description="the move ends [s]")
+    fire_s: float = Field(description="the first blow [s]")
+    departure_s: float = Field(description="the blow train's window ends [s]")
+
+
+class TrajectoryColumns(_Out):
+    """format=json: every channel, columnar."""
+
+    joint_names: list[str] = Field(min_length=3, max_length=3)
     rate_hz: float
-    t: list[float]
-    q: list[Vec3]
-    qd: list[Vec3]
-    qdd: list[Vec3]
-    tau_rigid: list[Vec3]
-    tau_gravity: list[Vec3]
-    tau_impact: list[Vec3]
-    tau_total: list[Vec3]
-    deflection: list[Vec3]
+    t: list[float] = Field(description="[s]")
+    q: list[Vec3] = Field(description="[rad]")
+    qd: list[Vec3] = Field(description="[rad/s]")
+    qdd: list[Vec3] = Field(description="[rad/s^2]")
+    tau_rigid: list[Vec3] = Field(description="M qdd + H + G [N m]")
+    tau_gravity: list[Vec3] = Field(description="G [N m]")
+    tau_impact: list[Vec3] = Field(description="J^T e F(t) while the gun fires [N m]")
+    tau_total: list[Vec3] = Field(description="tau_rigid + tau_impact [N m]")
+    deflection: list[Vec3] = Field(description="the flexible joints' lag [rad]")
     phase: list[Literal[PHASES]]  # type: ignore[valid-type]
-    hole: list[int]
+    hole: list[int] = Field(description="index into the order, or -1 while moving")
+    events: list[HoleEvent] = Field(description="per planned hole, in order")
+
+
+class Time(_Out):
+    """builtin_interfaces/Time."""
+
+    sec: int
+    nanosec: int = Field(ge=0, lt=1_000_000_000)
+
+
+class Header(_Out):
+    """std_msgs/Header: stamp zero (the controller starts the trajectory on receipt)."""
+
+    stamp: Time
+    frame_id: str = Field(description="the robot's base frame (RIVETPLAN_BASE_FRAME)")
 
 
 class Duration(_Out):
+    """builtin_interfaces/Duration."""
+
     sec: int
     nanosec: int = Field(ge=0, lt=1_000_000_000)
 
 
 class JointTrajectoryPoint(_Out):
-    positions: Vec3
-    velocities: Vec3
-    accelerations: Vec3
-    effort: Vec3
+    """trajectory_msgs/JointTrajectoryPoint."""
+
+    positions: Vec3 = Field(description="[rad]")
+    velocities: Vec3 = Field(description="[rad/s]")
+    accelerations: Vec3 = Field(description="[rad/s^2]")
+    effort: list[float] = Field(min_length=0, max_length=3, description="empty (effort=none), "
+                                "or 3 torques [N m]: tau_rigid (effort=rigid) or tau_total "
+                                "(effort=total)")
     time_from_start: Duration
 
 
 class JointTrajectory(_Out):
-    """format=joint_trajectory: ROS trajectory_msgs/JointTrajectory as JSON."""
+    """format=joint_trajectory: ROS 2 trajectory_msgs/msg/JointTrajectory as JSON (header,
+    joint_names, points), with the companion keys events, phase and hole, which are not message
+    fields."""
 
-    joint_names: list[str]
+    header: Header
+    joint_names: list[str] = Field(min_length=3, max_length=3)
     points: list[JointTrajectoryPoint]
-
-
-class TrajectoryDownload(RootModel[TrajectoryColumns | JointTrajectory]):
-    """A JSON download: TrajectoryColumns (format=json) or JointTrajectory."""
+    events: list[HoleEvent] = Field(description="per planned hole, in order")
+    phase: list[Literal[PHASES]] = Field(description="per point")  # type: ignore[valid-type]
+    hole: list[int] = Field(description="per point: index into the order, or -1")
 
 
 class MapField(_Out):

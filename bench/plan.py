@@ -14,9 +14,9 @@ import statistics
 import time
 from pathlib import Path
 
-from app.formats import write
 from dynamics.robot import paper_robot
 from dynamics.vibration_map import default_map
+from planner.export import write
 from planner.pattern import pattern_from_dict
 from planner.plan import plan
 from planner.request import PlanOptions, PlanRequest

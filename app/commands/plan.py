@@ -47,8 +47,8 @@ class _Bar:
 
 
 def run(args) -> int:
-    from app.formats import plan_to_dict, write_trajectory
     from dynamics.vibration_map import default_map
+    from planner.export import events_of, plan_to_dict, write_file
 
     robot = paper_robot()
     pattern = read_pattern(args.pattern, unit=args.unit)
@@ -63,7 +63,8 @@ def run(args) -> int:
     if args.out:
         args.out.write_text(json.dumps(plan_to_dict(result), indent=1) + "\n")
     if args.trajectory:
-        write_trajectory(result.trajectory.sample(args.rate_hz), args.format, args.trajectory)
+        write_file(result.trajectory.sample(args.rate_hz), args.format, args.trajectory,
+                   events=events_of(result.holes))
     print(summary_text(result))
     return 0
 
@@ -72,7 +73,7 @@ def summary_text(result) -> str:
     """The one-screen summary of a plan."""
     s = result.summary
     lim = result.request.limits
-    settling = s.cycle_time_s - s.motion_time_s - s.riveting_time_s
+    settling = s.settling_time_s
     lines = [
         f"planned {s.n_planned} of {s.n_holes} holes ({s.n_rejected} rejected), "
         f"timing {result.request.options.timing}",

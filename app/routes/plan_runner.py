@@ -25,11 +25,11 @@ from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 
 from app.errors import InterruptedPlanError, error_body
-from app.formats import plan_result_to_dict
 from app.store import Store, encode_trajectory
 from dynamics.errors import RivetplanError
 from dynamics.robot import RobotModel
 from planner.errors import PlanTimeoutError
+from planner.export import plan_result_to_dict
 from planner.plan import plan
 from planner.request import PlanRequest
 

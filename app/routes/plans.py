@@ -9,26 +9,50 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Path, Query, Response
 from fastapi.responses import StreamingResponse
+from pydantic import StringConstraints
 
 from app import plots
 from app.errors import InterruptedPlanError, NotFoundError, PlanNotDoneError, error_body
-from app.formats import FORMATS, MEDIA_TYPES, SUFFIXES, iter_format, plan_request_to_dict
 from app.routes.deps import POST_ERRORS, ServiceState, State, error_responses, guard_post
 from app.schemas import (
+    JointTrajectory,
     Plan,
     PlanList,
     PlanRequest,
-    TrajectoryDownload,
+    TrajectoryColumns,
     plan_body,
     to_core_plan_request,
 )
 from app.store import STALE_GRACE_S, PlanRecord, decode_trajectory
+from planner.export import (
+    EFFORTS,
+    FORMATS,
+    MEDIA_TYPES,
+    SUFFIXES,
+    events_of,
+    iter_format,
+    plan_request_to_dict,
+    robot_joint_names,
+)
 from planner.trajectory import MAX_RATE_HZ, MIN_RATE_HZ, PlanTrajectory
 
 router = APIRouter(tags=["plans"])
 
-PlanId = Annotated[str, Path(description="the plan's id (from POST /v1/plans)", max_length=64)]
+PlanId = Annotated[str, Path(description="the plan's id (from POST /v1/plans)", min_length=1,
+                             max_length=64)]
 Format = Literal[FORMATS]  # type: ignore[valid-type]
+Effort = Literal[EFFORTS]  # type: ignore[valid-type]
+JointName = Annotated[str, StringConstraints(min_length=1, max_length=64, pattern=r"^\S+$")]
+RateHz = Annotated[float, Query(ge=MIN_RATE_HZ, le=MAX_RATE_HZ, allow_inf_nan=False,
+                                description="[Hz]")]
+EffortQuery = Annotated[Effort, Query(
+    description="joint_trajectory: what each point's effort holds, [N m]: none (empty, the "
+                "default: a position/velocity controller refuses effort), rigid (tau_rigid = "
+                "M qdd + H + G) or total (tau_rigid + the gun's impact torque)")]
+JointNames = Annotated[list[JointName], Query(
+    min_length=3, max_length=3, json_schema_extra={"uniqueItems": True},
+    description="the names of j1, j2, j3 in the download (repeat the parameter three times); "
+                "default RIVETPLAN_JOINT_NAMES, else the robot model's")]
 PlotKind = Literal[plots.PLAN_PLOT_KINDS]  # type: ignore[valid-type]
 PLOT_MAX_SAMPLES = 200_000  # plots sample a long plan more coarsely than 1 kHz
 
@@ -87,10 +111,24 @@ def _done(state: ServiceState, plan_id: str) -> PlanRecord:
     return record
 
 
+PLAN_LINKS = {
+    "get_plan": {"operationId": "get_plan", "parameters": {"plan_id": "$response.body#/id"},
+                 "description": "the plan (GET its Location)"},
+    "download_trajectory": {"operationId": "download_trajectory",
+                            "parameters": {"plan_id": "$response.body#/id"},
+                            "description": "the plan's trajectory, once done"},
+    "plot_plan": {"operationId": "plot_plan", "parameters": {"plan_id": "$response.body#/id"},
+                  "description": "the plan's pictures, once done"},
+}
+LOCATION = {"Location": {"description": "/v1/plans/{id}", "schema": {"type": "string"}}}
+
+
 @router.post("/v1/plans", status_code=201, response_model=Plan,
              response_description="created: the plan, done (Location: /v1/plans/{id})",
-             responses={202: {"model": Plan, "description": "accepted: the plan runs in the "
-                              "background; GET its Location for progress"},
+             responses={201: {"links": PLAN_LINKS, "headers": LOCATION},
+                        202: {"model": Plan, "description": "accepted: the plan runs in the "
+                              "background; GET its Location for progress",
+                              "links": PLAN_LINKS, "headers": LOCATION},
                         **error_responses(*POST_ERRORS)},
              dependencies=[Depends(guard_post)])
 def create_plan(body: PlanRequest, response: Response, state: State) -> dict:
@@ -125,26 +163,64 @@ def get_plan(plan_id: PlanId, state: State) -> dict:
     return plan_body(r.id, r.created, r.status, r.progress, r.request, r.result, r.error)
 
 
+def _ref(model) -> dict:
+    return {"$ref": f"#/components/schemas/{model.__name__}"}
+
+
+TRAJECTORY_CONTENT = {
+    "application/json": {"schema": {"oneOf": [_ref(TrajectoryColumns), _ref(JointTrajectory)]}},
+    "text/csv": {"schema": {"type": "string", "description": "t,q1,q2,q3,qd1,...,phase,hole,"
+                            "hole_id,fire_s,departure_s; one header row"}},
+}
+
+
 @router.get(
     "/v1/plans/{plan_id}/trajectory",
+    operation_id="download_trajectory",
     response_class=StreamingResponse,
-    responses={200: {"description": "the trajectory, as an attachment (format=json: "
-                     "TrajectoryColumns, joint_trajectory: JointTrajectory, csv: text)",
-                     "model": TrajectoryDownload,
-                     "content": {"text/csv": {"schema": {"type": "string"}}}},
+    responses={200: {"description": "the trajectory, as an attachment: format=json "
+                     "TrajectoryColumns, joint_trajectory JointTrajectory (both "
+                     "application/json), csv text/csv",
+                     "content": TRAJECTORY_CONTENT},
                **error_responses(404, 409, 422)},
 )
 def download_trajectory(
     plan_id: PlanId,
     state: State,
     format: Annotated[Format, Query(description="json | csv | joint_trajectory")] = "json",
-    rate_hz: Annotated[float, Query(ge=MIN_RATE_HZ, le=MAX_RATE_HZ, allow_inf_nan=False,
-                                    description="[Hz]")] = 250.0,
+    rate_hz: RateHz = 250.0,
+    effort: EffortQuery = "none",
+    joint_names: JointNames = None,  # type: ignore[assignment]
 ) -> StreamingResponse:
+    return _download(state, plan_id, format, rate_hz, effort, joint_names)
+
+
+@router.get(
+    "/v1/plans/{plan_id}/trajectory.csv",
+    operation_id="download_trajectory_csv",
+    response_class=StreamingResponse,
+    responses={200: {"description": "the trajectory as CSV, an attachment: the same as "
+                     "/trajectory?format=csv (for clients generated from this document, "
+                     "one content type per operation)",
+                     "content": {"text/csv": TRAJECTORY_CONTENT["text/csv"]}},
+               **error_responses(404, 409, 422)},
+)
+def download_trajectory_csv(plan_id: PlanId, state: State, rate_hz: RateHz = 250.0,
+                            ) -> StreamingResponse:
+    return _download(state, plan_id, "csv", rate_hz, "none", None)
+
+
+def _download(state: ServiceState, plan_id: str, format: str, rate_hz: float, effort: str,
+              joint_names: list[str] | None) -> StreamingResponse:
     record = _done(state, plan_id)
+    names = tuple(joint_names) if joint_names else (state.settings.joint_names
+                                                    or robot_joint_names(state.robot))
     traj = _cache.get(state, record).sample(rate_hz)
+    events = events_of((record.result or {}).get("holes", []))
+    chunks = iter_format(traj, format, events=events, joint_names=names,
+                         frame_id=state.settings.base_frame, effort=effort)
     name = f"plan-{record.id}-{rate_hz:g}hz.{SUFFIXES[format]}"
-    return StreamingResponse(iter_format(traj, format), media_type=MEDIA_TYPES[format],
+    return StreamingResponse(chunks, media_type=MEDIA_TYPES[format],
                              headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
 

@@ -154,9 +154,32 @@ def test_downloads_are_the_planned_trajectory_and_pass_the_validator(client, pla
     r = client.get(url, params={"format": "joint_trajectory", "rate_hz": rate_hz})
     assert r.status_code == 200
     jt = formats.read_joint_trajectory(r.content)
-    assert jt["joint_names"] == ("j1", "j2", "j3")
-    np.testing.assert_array_equal(jt["effort"], want.tau_rigid)
+    assert jt["joint_names"] == ("j1", "j2", "j3") and jt["frame_id"] == "base_link"
+    assert jt["effort"].shape == (len(want), 0)  # effort=none by default
     assert_valid(Samples(jt["t"], jt["q"], jt["qd"], jt["qdd"]), start, limits)
+    events = formats.read_events(r.content)
+    assert [e.id for e in events] == plan["order"] and [e.index for e in events] == list(
+        range(len(plan["order"])))
+    for e, h in zip(events, plan["holes"], strict=True):
+        assert (e.arrival_s, e.fire_s, e.departure_s) == (h["arrival_s"], h["fire_s"],
+                                                          h["departure_s"])
+    for effort, channel in (("rigid", want.tau_rigid), ("total", want.tau_total)):
+        r = client.get(url, params={"format": "joint_trajectory", "rate_hz": rate_hz,
+                                    "effort": effort})
+        np.testing.assert_array_equal(formats.read_joint_trajectory(r.content)["effort"],
+                                      channel)
+    assert client.get(f"{url}.csv", params={"rate_hz": rate_hz}).content == client.get(
+        url, params={"format": "csv", "rate_hz": rate_hz}).content
+
+
+def test_joint_names_are_chosen_per_request_and_checked(client, planned):
+    url = f"/v1/plans/{planned.json()['id']}/trajectory"
+    names = ["shoulder_pan", "shoulder_lift", "elbow"]
+    r = client.get(url, params={"format": "joint_trajectory", "joint_names": names})
+    assert r.status_code == 200 and r.json()["joint_names"] == names
+    for bad in (["a", "a", "b"], ["a", "b"], ["a", "b c", "d"]):
+        r = client.get(url, params={"format": "joint_trajectory", "joint_names": bad})
+        assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_request", bad
 
 
 def test_downloads_are_gzipped_when_accepted(client, planned):
