@@ -352,6 +352,7 @@ def _summary(n_holes, holes, rejected, traj, moves, robot, solve_s, gun) -> Plan
     rigid, total = _max_torques(robot, moves, holes, gun)
     motion = float(sum(m.duration for m in moves))
     riveting = float(sum(h.departure_s - h.fire_s for h in holes))
+    settling = float(sum(h.fire_s - h.arrival_s for h in holes))
     tips = [h.verdict.peak_tip_deflection_m for h in holes]
     return PlanSummary(
         n_holes=n_holes,
@@ -360,6 +361,7 @@ def _summary(n_holes, holes, rejected, traj, moves, robot, solve_s, gun) -> Plan
         cycle_time_s=traj.duration,
         motion_time_s=motion,
         riveting_time_s=riveting,
+        settling_time_s=settling,
         max_abs_torque_nm=total,
         max_abs_rigid_torque_nm=rigid,
         max_tip_deflection_m=float(max(tips)),

@@ -42,6 +42,9 @@ class Rejection:
 class PlanSummary:
     """API.md's summary; times [s], torques [N m] (rigid-body, no impact), deflections [m].
 
+    cycle_time_s = motion_time_s + settling_time_s + riveting_time_s: moving, waiting at the
+    holes for the vibration to settle before the first blow, and the blow trains
+
     max_abs_torque_nm : ndarray, shape (3,) -- of tau_total (rigid + impact)
     max_abs_rigid_torque_nm : ndarray, shape (3,) -- of tau_rigid, held to the limits
     """
@@ -52,6 +55,7 @@ class PlanSummary:
     cycle_time_s: float
     motion_time_s: float
     riveting_time_s: float
+    settling_time_s: float
     max_abs_torque_nm: np.ndarray
     max_abs_rigid_torque_nm: np.ndarray
     max_tip_deflection_m: float
