@@ -16,6 +16,9 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+from fastapi.routing import APIRoute
+from pydantic.json_schema import models_json_schema
 from starlette.middleware.gzip import GZipMiddleware
 
 from app.config import Settings
@@ -23,6 +26,7 @@ from app.errors import BodyLimitMiddleware, InterruptedPlanError, error_body, in
 from app.routes import analysis, health, maps, plans, robot, suitability
 from app.routes.deps import MapHolder, ServiceState
 from app.routes.plan_runner import PlanRunner
+from app.schemas import JointTrajectory, TrajectoryColumns
 from app.store import Store
 from dynamics.robot import paper_robot
 from planner import plan as planner_plan
@@ -49,6 +53,38 @@ def _warm_pool(robot, done: threading.Event) -> None:
         logger.exception("could not start the planner's worker processes ahead of time")
     finally:
         done.set()
+
+
+DOWNLOAD_MODELS = (TrajectoryColumns, JointTrajectory)  # the download's JSON bodies
+
+
+def _operation_id(route: APIRoute) -> str:
+    """A route's operationId: its function's name (create_plan, get_plan, ...)."""
+    return route.name
+
+
+def _openapi(app: FastAPI, api_key: str | None) -> dict:
+    """The OpenAPI document: FastAPI's, plus the download's models (a streamed response has
+    no response_model), and the bearer scheme only where an API key is configured."""
+    if app.openapi_schema is not None:
+        return app.openapi_schema
+    doc = get_openapi(title=app.title, version=app.version, summary=app.summary,
+                      description=app.description, routes=app.routes,
+                      separate_input_output_schemas=False)
+    _, extra = models_json_schema([(m, "serialization") for m in DOWNLOAD_MODELS],
+                                  ref_template="#/components/schemas/{model}")
+    schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+    for name, schema in extra.get("$defs", {}).items():
+        schemas.setdefault(name, schema)
+    if api_key is None:
+        doc["components"].pop("securitySchemes", None)
+        for item in doc["paths"].values():
+            for op in item.values():
+                if isinstance(op, dict):
+                    op.pop("security", None)
+                    op.get("responses", {}).pop("401", None)
+    app.openapi_schema = doc
+    return doc
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -91,7 +127,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description="SI units everywhere; arrays of joints ordered j1, j2, j3. Every error is "
                     '{"error": {"code", "message", "details"}}.',
         lifespan=lifespan,
+        separate_input_output_schemas=False,
+        generate_unique_id_function=_operation_id,
     )
+    app.openapi = lambda: _openapi(app, settings.api_key)  # type: ignore[method-assign]
     app.add_middleware(GZipMiddleware, minimum_size=settings.gzip_min_bytes,
                        compresslevel=GZIP_LEVEL)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)

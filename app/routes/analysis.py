@@ -25,7 +25,7 @@ def _non_finite(value, path: str) -> str | None:
     return next((p for p in (_non_finite(v, k) for k, v in parts) if p is not None), None)
 
 
-@router.post("/v1/analysis/pose", response_model=PoseAnalysis,
+@router.post("/v1/analysis/pose", response_model=PoseAnalysis, operation_id="analyse_pose",
              responses=error_responses(*POST_ERRORS), dependencies=[Depends(guard_post)])
 def analyse(body: PoseRequest, state: State) -> dict:
     result = analyse_pose(state.robot, body.q, body.qd, body.qdd, to_core_gun(body.gun)).to_dict()

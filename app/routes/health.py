@@ -13,12 +13,12 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/healthz", response_model=Health)
-def healthz() -> dict:
+def get_health() -> dict:
     return {"status": "ok"}
 
 
 @router.get("/readyz", response_model=Ready, responses=error_responses(503))
-def readyz(state: State) -> dict:
+def get_readiness(state: State) -> dict:
     state.maps.get(wait_s=0.0)  # NotReadyError / MapFileError -> 503
     if not state.workers_ready.is_set():
         raise NotReadyError("the planner's worker processes are starting; retry shortly",

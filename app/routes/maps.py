@@ -24,7 +24,7 @@ def get_map(state: State) -> dict:
 
 @router.get("/v1/maps/default/slice.png", response_class=Response,
             responses={**PNG, **error_responses(422, 503)})
-def map_slice(state: State,
+def get_map_slice(state: State,
               theta1_deg: Annotated[float, Query(allow_inf_nan=False,
                                                  description="the slice's joint-1 angle [deg]")]
               = 90.0,

@@ -13,6 +13,6 @@ router = APIRouter(tags=["suitability"])
 
 @router.post("/v1/suitability", response_model=Suitability,
              responses=error_responses(*POST_ERRORS), dependencies=[Depends(guard_post)])
-def suitability(body: HolePattern, state: State) -> dict:
+def assess_suitability(body: HolePattern, state: State) -> dict:
     pattern = to_core_pattern(body, state.settings.max_holes)
     return verdicts_to_dict(assess_holes(state.robot, pattern, vmap=state.maps.get()))
