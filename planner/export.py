@@ -8,8 +8,9 @@ planner's `Trajectory` value (API.md, "Trajectory"). The service and `rivetplan`
 - `joint_trajectory`: ROS 2 `trajectory_msgs/msg/JointTrajectory` as JSON, {"header":
   {"stamp": {"sec": 0, "nanosec": 0}, "frame_id"}, "joint_names", "points": [{"positions",
   "velocities", "accelerations", "effort", "time_from_start": {"sec", "nanosec"}}]}, plus the
-  companion keys "events", "phase" and "hole" (not message fields: a client drops them
-  before it builds the message).
+  companion keys "events", "phase" and "hole" (per point; not message fields: a client drops
+  them before it builds the message). time_from_start is rounded to the nanosecond and
+  strictly increasing: a sample less than half a nanosecond before the next is left out.
 
 `effort` (joint_trajectory only) says what each point's `effort` holds, [N m]:
 - `none` (default): empty. A ROS 2 joint_trajectory_controller rejects effort unless it
@@ -189,6 +190,14 @@ def time_from_start(t: np.ndarray) -> list[dict]:
     return [{"sec": int(s), "nanosec": int(n)} for s, n in zip(ns // NS, ns % NS, strict=True)]
 
 
+def ros_points(t: np.ndarray) -> np.ndarray:
+    """Indices of the samples at times t (n,), [s], that become JointTrajectory points: all but
+    a sample whose time rounds to the same nanosecond as the next one's (a controller needs
+    strictly increasing time_from_start; the later sample, the end of a segment, is kept)."""
+    ns = np.rint(np.asarray(t) * NS).astype(np.int64)
+    return np.flatnonzero(np.r_[ns[1:] != ns[:-1], True]) if ns.size else np.arange(0)
+
+
 def iter_joint_trajectory(traj: Trajectory, *, events: Sequence[HoleEvent] = (),
                           joint_names: Sequence[str] | None = None,
                           frame_id: str = DEFAULT_FRAME_ID,
@@ -198,18 +207,19 @@ def iter_joint_trajectory(traj: Trajectory, *, events: Sequence[HoleEvent] = (),
     header = {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": frame_id}
     yield f'{{"header":{_dumps(header)},"joint_names":{_dumps(names)},"points":['.encode()
     tau = {"rigid": traj.tau_rigid, "total": traj.tau_total}.get(effort)
-    for k, sl in enumerate(_chunks(len(traj))):
-        n = sl.stop - sl.start
-        efforts = tau[sl].tolist() if tau is not None else [[]] * n
+    keep = ros_points(traj.t)
+    for k, sl in enumerate(_chunks(len(keep))):
+        idx = keep[sl]
+        efforts = tau[idx].tolist() if tau is not None else [[]] * idx.size
         points = [{"positions": p, "velocities": v, "accelerations": a, "effort": e,
                    "time_from_start": tfs}
-                  for p, v, a, e, tfs in zip(traj.q[sl].tolist(), traj.qd[sl].tolist(),
-                                             traj.qdd[sl].tolist(), efforts,
-                                             time_from_start(traj.t[sl]), strict=True)]
+                  for p, v, a, e, tfs in zip(traj.q[idx].tolist(), traj.qd[idx].tolist(),
+                                             traj.qdd[idx].tolist(), efforts,
+                                             time_from_start(traj.t[idx]), strict=True)]
         yield (("," if k else "") + _dumps(points)[1:-1]).encode()
     yield b'],"events":' + _events_json(events).encode()
-    yield b',"phase":' + _dumps(np.asarray(traj.phase).tolist()).encode()
-    yield b',"hole":' + _dumps(np.asarray(traj.hole).tolist()).encode() + b"}"
+    yield b',"phase":' + _dumps(np.asarray(traj.phase)[keep].tolist()).encode()
+    yield b',"hole":' + _dumps(np.asarray(traj.hole)[keep].tolist()).encode() + b"}"
 
 
 WRITERS = {"json": iter_json, "csv": iter_csv, "joint_trajectory": iter_joint_trajectory}

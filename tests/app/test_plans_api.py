@@ -98,6 +98,10 @@ def test_a_plan_is_created_with_its_location_and_defaults_filled_in(planned):
     assert req["options"]["timing"] == TIMING and req["options"]["ordering"] == "optimize"
     s = plan["summary"]
     assert s["n_holes"] == 7 and s["n_planned"] + s["n_rejected"] == 7
+    moving_settling_riveting = s["motion_time_s"] + s["settling_time_s"] + s["riveting_time_s"]
+    assert s["cycle_time_s"] == pytest.approx(moving_settling_riveting, rel=1e-12)
+    assert s["settling_time_s"] == pytest.approx(sum(h["fire_s"] - h["arrival_s"]
+                                                     for h in plan["holes"]))
     assert plan["order"] == [h["id"] for h in plan["holes"]]
     arrivals = [h["arrival_s"] for h in plan["holes"]]
     assert arrivals == sorted(arrivals)

@@ -141,3 +141,17 @@ def test_events_are_in_the_json_forms_and_the_csv_columns():
             e = EVENTS[hole]
             assert row[-3:] == [e.id, repr(e.fire_s), repr(e.departure_s)]
     assert_same(formats.read_csv(formats.write(traj, "csv", events=EVENTS), traj.rate_hz), traj)
+
+
+def test_time_from_start_is_strictly_increasing_even_for_a_sub_nanosecond_last_step():
+    traj = synthetic(5)
+    t = traj.t.copy()
+    t[-1] = t[-2] + 1e-11  # sample() appends the end when it falls just past the grid
+    traj = Trajectory(**{**{k: getattr(traj, k) for k in ("rate_hz", "phase", "hole",
+                                                            *Trajectory.CHANNELS)}, "t": t})
+    doc = json.loads(formats.write(traj, "joint_trajectory"))
+    ns = [p["time_from_start"]["sec"] * 10**9 + p["time_from_start"]["nanosec"]
+          for p in doc["points"]]
+    assert len(ns) == 4 and all(b > a for a, b in zip(ns, ns[1:], strict=False))
+    assert doc["points"][-1]["positions"] == traj.q[-1].tolist()  # the end is kept
+    assert len(doc["phase"]) == len(doc["hole"]) == 4
