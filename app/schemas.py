@@ -29,6 +29,7 @@ from planner.suitability import CLASSES, HoleVerdict
 from planner.trajectory import PHASES
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+PositiveVec3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3, max_length=3)]
 Mat3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
 Branch = Literal[BRANCHES]  # type: ignore[valid-type]
 HoleClass = Literal[CLASSES]  # type: ignore[valid-type]
@@ -55,16 +56,19 @@ class Gun(_In):
     """The rivet gun (SI). `direction`: unit push direction in the base frame; null: the
     hole's normal where it has one, else (1, 0, 0)."""
 
-    force_n: float = Field(_GUN.force_n, description="peak force of each blow [N]")
+    force_n: float = Field(_GUN.force_n, gt=0, description="peak force of each blow [N]")
     direction: Vec3 | None = Field(None, description="unit push direction, base frame")
-    frequency_hz: float = Field(_GUN.frequency_hz, description="blow rate [Hz]")
-    blows: int = Field(_GUN.blows, description="blows per rivet")
-    pulse_width_s: float = Field(_GUN.pulse_width_s, description="half-sine width [s]")
-    damping_ratio: float = Field(_GUN.damping_ratio, description="modal damping ratio")
+    frequency_hz: float = Field(_GUN.frequency_hz, gt=0, description="blow rate [Hz]")
+    blows: int = Field(_GUN.blows, ge=1, le=10_000, description="blows per rivet")
+    pulse_width_s: float = Field(_GUN.pulse_width_s, gt=0,
+                                 description="half-sine width [s], below 1 / frequency_hz")
+    damping_ratio: float = Field(_GUN.damping_ratio, ge=0, lt=1,
+                                 description="modal damping ratio")
 
 
 class Hole(_In):
-    id: str = Field(description="unique within the pattern")
+    id: str = Field(min_length=1, pattern=r"\S", description="unique within the pattern, "
+                    "not blank")
     position: Vec3 = Field(description="panel frame [m]")
     normal: Vec3 | None = Field(None, description="unit push direction into the panel, "
                                                   "panel frame; null: none")
@@ -87,27 +91,27 @@ class HolePattern(_In):
 class Limits(_In):
     """Per-joint limits, j1..j3; each null one is the robot's."""
 
-    velocity: Vec3 | None = Field(None, description="[rad/s]")
-    acceleration: Vec3 | None = Field(None, description="[rad/s^2]")
-    jerk: Vec3 | None = Field(None, description="[rad/s^3]")
-    torque: Vec3 | None = Field(None, description="rigid-body torque [N m]")
+    velocity: PositiveVec3 | None = Field(None, description="[rad/s]")
+    acceleration: PositiveVec3 | None = Field(None, description="[rad/s^2]")
+    jerk: PositiveVec3 | None = Field(None, description="[rad/s^3]")
+    torque: PositiveVec3 | None = Field(None, description="rigid-body torque [N m]")
 
 
 class PlanOptions(_In):
     ordering: Literal[ORDERINGS] = _OPTIONS.ordering  # type: ignore[valid-type]
     timing: Literal[TIMINGS] = _OPTIONS.timing  # type: ignore[valid-type]
-    vibration_weight: float = Field(_OPTIONS.vibration_weight,
+    vibration_weight: float = Field(_OPTIONS.vibration_weight, ge=0,
                                     description="weight of the residual vibration in the OCP")
-    max_tip_deflection_m: float = Field(_OPTIONS.max_tip_deflection_m,
+    max_tip_deflection_m: float = Field(_OPTIONS.max_tip_deflection_m, gt=0,
                                         description="holes above it are unsuitable [m]")
     reject_unsuitable: bool = _OPTIONS.reject_unsuitable
-    time_limit_s: float = Field(_OPTIONS.time_limit_s,
+    time_limit_s: float = Field(_OPTIONS.time_limit_s, gt=0,
                                 description="[s]; capped to RIVETPLAN_TIME_LIMIT_S")
     wait: bool = Field(_OPTIONS.wait, description="false: answer 202 at once, plan in the "
                                                   "background")
     return_to_start: bool = Field(_OPTIONS.return_to_start,
                                   description="end the plan back at start_q")
-    settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m,
+    settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m, gt=0,
                                       description="residual tip amplitude at which the gun "
                                                   "fires [m]")
 

@@ -265,7 +265,8 @@ def test_openapi_describes_every_endpoint_and_its_errors(client):
                     ref = resp["content"]["application/json"]["schema"]["$ref"]
                     assert ref.endswith("/Error"), (method, path, status)
     post = paths["/v1/plans"]["post"]["responses"]
-    assert {"201", "202", "401", "413", "415", "422", "503"} <= set(post)
+    assert {"201", "202", "413", "415", "422", "503"} <= set(post)
+    assert {"get_plan", "download_trajectory", "plot_plan"} == set(post["201"]["links"])
     plan = doc["components"]["schemas"]["Plan"]
     assert set(plan["required"]) == {"id", "created", "status", "progress", "error", "request",
                                      "summary", "order", "holes", "rejected", "links"}
@@ -275,11 +276,73 @@ def test_openapi_describes_every_endpoint_and_its_errors(client):
 
 def test_request_defaults_come_from_the_core(client):
     doc = client.get("/openapi.json").json()["components"]["schemas"]
-    gun = doc["Gun-Input"]["properties"]
+    gun = doc["Gun"]["properties"]
     assert gun["force_n"]["default"] == Gun().force_n
     assert gun["blows"]["default"] == Gun().blows
     assert math.isclose(gun["pulse_width_s"]["default"], Gun().pulse_width_s)
-    assert np.isfinite(doc["PlanOptions-Input"]["properties"]["time_limit_s"]["default"])
+    assert np.isfinite(doc["PlanOptions"]["properties"]["time_limit_s"]["default"])
+
+
+def test_one_schema_per_model_and_readable_operation_ids(client):
+    doc = client.get("/openapi.json").json()
+    names = set(doc["components"]["schemas"])
+    assert not {n for n in names if n.endswith(("-Input", "-Output"))}
+    assert {"Plan", "PlanRequest", "TrajectoryColumns", "JointTrajectory", "HoleEvent"} <= names
+    ops = {op["operationId"] for item in doc["paths"].values() for op in item.values()}
+    assert {"create_plan", "get_plan", "list_plans", "download_trajectory",
+            "download_trajectory_csv", "plot_plan", "get_robot", "analyse_pose",
+            "assess_suitability", "get_map", "get_map_slice", "get_health",
+            "get_readiness"} == ops
+    for item in doc["paths"].values():
+        for op in item.values():
+            assert "200" in op["responses"] or "201" in op["responses"]
+            for status, resp in op["responses"].items():
+                assert resp.get("content"), (op["operationId"], status)  # schema and type
+
+
+def test_security_is_declared_only_when_a_key_is_configured(tmp_path, map_file):
+    def doc_of(**settings):
+        return create_app(Settings(data_dir=tmp_path, map_file=map_file, warm_pool=False,
+                                   **settings)).openapi()
+
+    open_doc = doc_of()
+    assert "securitySchemes" not in open_doc["components"]
+    for item in open_doc["paths"].values():
+        for op in item.values():
+            assert "security" not in op and "401" not in op["responses"]
+    keyed = doc_of(api_key="s3cret")
+    assert keyed["components"]["securitySchemes"]["HTTPBearer"]["scheme"] == "bearer"
+    for path, item in keyed["paths"].items():
+        for method, op in item.items():
+            assert ("security" in op) == (method == "post"), (method, path)
+            assert ("401" in op["responses"]) == (method == "post"), (method, path)
+
+
+def test_schema_bounds_are_the_validation_bounds(client):
+    """Each bound the schema states is the one the server applies: the value just inside is
+    accepted, the value just outside refused, for the numbers a client can get wrong."""
+    doc = client.get("/openapi.json").json()["components"]["schemas"]
+    gun = doc["Gun"]["properties"]
+    assert gun["force_n"]["exclusiveMinimum"] == 0 and gun["blows"]["minimum"] == 1
+    assert gun["blows"]["maximum"] == 10_000 and gun["damping_ratio"]["exclusiveMaximum"] == 1
+    assert doc["Hole"]["properties"]["id"]["minLength"] == 1
+    options = doc["PlanOptions"]["properties"]
+    assert options["time_limit_s"]["exclusiveMinimum"] == 0
+    assert options["vibration_weight"]["minimum"] == 0
+    for gun_field, inside, outside in (("blows", 10_000, 10_001), ("blows", 1, 0),
+                                       ("damping_ratio", 0.0, -1e-9),
+                                       ("damping_ratio", 0.999, 1.0),
+                                       ("force_n", 1e-6, 0.0)):
+        def post(value, field=gun_field):
+            return client.post("/v1/suitability", json={"holes": [REACHABLE],
+                                                        "gun": {field: value}})
+        assert post(inside).status_code == 200, (gun_field, inside)
+        error_of(post(outside), 422, "invalid_request")
+    for hid in ("", " "):
+        error_of(client.post("/v1/suitability", json={"holes": [{**REACHABLE, "id": hid}]}),
+                 422, "invalid_request")
+    error_of(client.get("/v1/plans/x/trajectory", params={"rate_hz": 9.99}), 422,
+             "invalid_request")
 
 
 def test_request_models_carry_every_field_of_the_core_types():
