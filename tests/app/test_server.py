@@ -9,70 +9,16 @@ from __future__ import annotations
 
 import gzip
 import json
-import os
 import socket
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import httpx
 import pytest
 
 from dynamics.vibration_map import MapGrid, build_map
+from tests.app.live import Server
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """`rivetplan serve` on 127.0.0.1 with its own data directory and map."""
-
-    def __init__(self, data_dir: Path, map_file: Path) -> None:
-        self.env = {**os.environ, "RIVETPLAN_DATA_DIR": str(data_dir),
-                    "RIVETPLAN_MAP_FILE": str(map_file), "RIVETPLAN_LOG_LEVEL": "warning"}
-        self.env.pop("RIVETPLAN_DATABASE_URL", None)
-        self.env.pop("RIVETPLAN_API_KEY", None)
-        self.proc: subprocess.Popen | None = None
-        self.port = 0
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def start(self) -> None:
-        self.port = free_port()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port",
-             str(self.port)], env=self.env, stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE)
-        end = time.monotonic() + 60
-        while time.monotonic() < end:
-            if self.proc.poll() is not None:
-                pytest.fail(f"server exited: {self.proc.stderr.read().decode()[-2000:]}")
-            try:
-                if httpx.get(f"{self.url}/readyz", timeout=1).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            time.sleep(0.1)
-        self.stop()
-        pytest.fail("server did not become ready in 60 s")
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-        self.proc = None
 
 
 @pytest.fixture(scope="module")
