@@ -1,5 +1,8 @@
-"""app.store: plans survive a new Store on the same file, writes are whole, the trajectory
-comes back as the very same PlanTrajectory (bit-identical samples at any rate)."""
+"""app.store: plans survive a new Store on the same database, writes are whole, the trajectory
+comes back as the very same PlanTrajectory (bit-identical samples at any rate).
+
+Every test that takes `store_url` runs twice: on a SQLite file and on a real PostgreSQL server
+(tests/app/pg.py)."""
 
 from __future__ import annotations
 
@@ -58,8 +61,8 @@ def test_stored_trajectory_is_smaller_than_its_samples(plan_trajectory):
     assert len(data) < sampled / 4  # the segments, not every 1 kHz sample
 
 
-def test_a_plan_survives_a_new_store_on_the_same_file(tmp_path, plan_trajectory):
-    url = f"sqlite:///{tmp_path / 'sub' / 'plans.sqlite3'}"
+def test_a_plan_survives_a_new_store_on_the_same_database(store_url, plan_trajectory):
+    url = store_url
     created = datetime.now(UTC)
     blob = encode_trajectory(plan_trajectory, ROBOT.limits)
     store = Store(url)
@@ -84,8 +87,8 @@ def test_sqlite_runs_in_wal_mode(tmp_path):
     assert sqlite3.connect(path).execute("PRAGMA journal_mode").fetchone()[0] == "wal"
 
 
-def test_background_lifecycle_and_listing_newest_first(tmp_path):
-    store = Store(f"sqlite:///{tmp_path / 'p.sqlite3'}")
+def test_background_lifecycle_and_listing_newest_first(store_url):
+    store = Store(store_url)
     t0 = datetime.now(UTC)
     store.add_running("old", t0, REQUEST, 1, 60.0)
     store.add_running("new", t0 + timedelta(seconds=1), REQUEST, 1, 60.0)
@@ -103,8 +106,8 @@ def test_background_lifecycle_and_listing_newest_first(tmp_path):
     assert store.list()[1]["summary"] == RESULT["summary"]
 
 
-def test_running_plans_past_their_limit_are_failed_as_stale(tmp_path):
-    store = Store(f"sqlite:///{tmp_path / 'p.sqlite3'}")
+def test_running_plans_past_their_limit_are_failed_as_stale(store_url):
+    store = Store(store_url)
     now = datetime.now(UTC)
     store.add_running("dead", now - timedelta(seconds=200), REQUEST, 1, 60.0)
     store.add_running("alive", now - timedelta(seconds=10), REQUEST, 1, 60.0)
