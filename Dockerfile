@@ -1,30 +1,50 @@
 # rivetplan: the planning service beside the cell controller.
 #   docker build -t rivetplan .
-#   docker run -p 8000:8000 -v rivetplan-data:/data rivetplan
-# Settings: RIVETPLAN_* environment variables (app/README_service.md); plans live in /data.
-FROM python:3.11-slim
+#   docker run -d -p 8000:8000 -v rivetplan-data:/data rivetplan
+# Without Docker (Debian: apt-get install buildah, or podman), the same file:
+#   buildah build -t rivetplan .    or    podman build -t rivetplan .
+#   podman run -d -p 8000:8000 -v rivetplan-data:/data rivetplan
+# Settings: RIVETPLAN_* environment variables (README.md, "Settings"); plans live in /data.
+# Dependencies are pinned by constraints.txt (the README's install uses it too) and installed
+# in their own layer, before the sources: a change to the code reinstalls nothing.
+ARG PYTHON_IMAGE=docker.io/library/python:3.11.7-slim-bookworm
+FROM ${PYTHON_IMAGE}
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     MPLBACKEND=Agg \
-    RIVETPLAN_DATA_DIR=/data
+    RIVETPLAN_DATA_DIR=/data \
+    RIVETPLAN_HOST=0.0.0.0 \
+    RIVETPLAN_PORT=8000
 
 WORKDIR /opt/rivetplan
-COPY pyproject.toml README.md ./
+
+# 1. the dependencies (run time, and psycopg for PostgreSQL), from pyproject.toml alone
+COPY pyproject.toml constraints.txt ./
+RUN python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; \
+print('\n'.join(p['dependencies'] + p['optional-dependencies']['postgres']))" > /tmp/requirements.txt \
+ && pip install -q -r /tmp/requirements.txt -c constraints.txt \
+ && rm /tmp/requirements.txt
+
+# 2. the sources, without touching the dependencies
+COPY README.md ./
+COPY rivetplan ./rivetplan
 COPY dynamics ./dynamics
 COPY planner ./planner
 COPY app ./app
 COPY examples ./examples
-RUN pip install -q . \
- && useradd --system --create-home --uid 10001 rivetplan \
+RUN pip install -q --no-deps . \
+ && groupadd --system --gid 10001 rivetplan \
+ && useradd --system --uid 10001 --gid 10001 --home-dir /data --no-create-home rivetplan \
  && mkdir -p /data \
- && chown rivetplan:rivetplan /data
+ && chown 10001:10001 /data
 
-USER rivetplan
+USER 10001:10001
 VOLUME ["/data"]
 EXPOSE 8000
-HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
-  CMD ["python", "-c", "import sys, urllib.request; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4).status != 200)"]
-CMD ["rivetplan", "serve", "--host", "0.0.0.0", "--port", "8000"]
+# ready (map loaded, workers up) on the port the server listens on: RIVETPLAN_PORT
+HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
+  CMD ["python", "-c", "import os, sys, urllib.request; port = os.environ.get('RIVETPLAN_PORT') or '8000'; sys.exit(urllib.request.urlopen(f'http://127.0.0.1:{port}/readyz', timeout=4).status != 200)"]
+CMD ["rivetplan", "serve"]

@@ -7,6 +7,7 @@ tests run against PostgreSQL too: test_store.py's `store_url`.)"""
 from __future__ import annotations
 
 import json
+import re
 import threading
 from datetime import datetime, timedelta
 from pathlib import Path
@@ -17,8 +18,10 @@ import pytest
 from app.store import STALE_GRACE_S, Store
 from dynamics.vibration_map import MapGrid, build_map
 from tests.app.live import Server
+from tests.app.pg import PORT
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples"
 
 
 def pattern(first: int, n: int, **options) -> dict:
@@ -139,3 +142,23 @@ def test_a_server_killed_mid_plan_leaves_no_half_plan(servers, database):
         failed = c.get(f"/v1/plans/{running['id']}").json()
         assert failed["status"] == "failed" and failed["error"]["code"] == "interrupted"
         assert c.get(f"/v1/plans/{done['id']}").json() == done
+
+
+def test_the_readmes_database_url_works(postgres):
+    """README's RIVETPLAN_DATABASE_URL, with the test server's socket folder and a database
+    of its own: the settings accept it and a store on it keeps a plan."""
+    from app.config import Settings
+
+    readme = (ROOT / "README.md").read_text()
+    url = re.search(r"RIVETPLAN_DATABASE_URL='(postgresql\+psycopg://[^']+)'", readme).group(1)
+    assert url == "postgresql+psycopg://rivetplan@/rivetplan?host=/var/run/postgresql"
+    db = postgres.new_database().split("/")[3].split("?")[0]
+    ours = url.replace("/rivetplan?", f"/{db}?").replace(
+        "host=/var/run/postgresql", f"host={postgres.socket_dir}&port={PORT}")
+    store = Store(Settings(database_url=ours).resolved_database_url())
+    try:
+        store.add_running("p", datetime.now().astimezone(), {"holes": []}, 1, 60.0)
+        assert store.get("p").status == "running"
+        assert store.engine.dialect.name == "postgresql"
+    finally:
+        store.close()

@@ -8,6 +8,7 @@ import inspect
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -114,3 +115,17 @@ def test_import_warns_of_a_distribution_that_declares_our_names(tmp_path):
     run = _import_rivetplan(tmp_path, PYTHONPATH=str(info.parent))
     assert run.returncode == 0 and "ForeignDistributionWarning" in run.stderr
     assert "['planner'] also install a top-level 'planner'" in run.stderr, run.stderr[-2000:]
+
+
+def test_the_readmes_five_lines_run(tmp_path):
+    readme = (ROOT / "README.md").read_text()
+    code = re.search(r"## As a Python library\n\n```python\n(.*?)```", readme, re.S).group(1)
+    assert code.startswith("import rivetplan") and len(code.strip().splitlines()) <= 5
+    (tmp_path / "examples").symlink_to(ROOT / "examples")
+    run = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    cycle, settling = (float(x) for x in run.stdout.split()[:2])
+    assert cycle > settling > 0
+    doc = json.loads((tmp_path / "traj.json").read_text())
+    assert doc["header"]["frame_id"] == "base_link" and doc["points"][0]["effort"] == []
