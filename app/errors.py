@@ -11,6 +11,7 @@ from __future__ import annotations
 import hmac
 import logging
 import math
+import re
 from typing import Any
 
 import numpy as np
@@ -172,6 +173,17 @@ def validation_details(exc: RequestValidationError) -> list[dict]:
     return details
 
 
+def allowed_methods(request: Request) -> list[str]:
+    """The methods the OpenAPI document gives the request's path (a path served by two
+    routes, GET and POST /v1/plans, allows both; Starlette's own Allow names one route's)."""
+    methods: set[str] = set()
+    for template, item in request.app.openapi().get("paths", {}).items():
+        pattern = re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template))
+        if re.fullmatch(pattern, request.url.path):
+            methods |= {m.upper() for m in item if m.isalpha()}
+    return sorted(methods)
+
+
 def install_handlers(app: FastAPI, api_key: str | None) -> None:
     """Register the handlers that give every error the one body."""
 
@@ -200,9 +212,15 @@ def install_handlers(app: FastAPI, api_key: str | None) -> None:
                                                "message": str(exc.detail)}])
         code = HTTP_CODES.get(exc.status_code, "http_error")
         message = exc.detail if isinstance(exc.detail, str) else code.replace("_", " ")
+        headers = getattr(exc, "headers", None)
+        if exc.status_code == 405:  # every method of the path, not only the first route's
+            allowed = allowed_methods(request)
+            headers = {**(headers or {}), "Allow": ", ".join(allowed)}
+            message = f"{request.method} is not allowed on {request.url.path}; allowed: " \
+                      f"{', '.join(allowed)}"
         if exc.status_code == 404 and message == "Not Found":
             message = f"no such resource: {request.url.path}"
-        return error_response(exc.status_code, code, message, [], getattr(exc, "headers", None))
+        return error_response(exc.status_code, code, message, [], headers)
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception):

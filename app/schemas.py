@@ -29,6 +29,10 @@ from planner.suitability import CLASSES, HoleVerdict
 from planner.trajectory import PHASES
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+# a character that is not whitespace to Python's str.strip(), spelled the same for JSON Schema's
+# (ECMA 262) regular expressions and Python's: \S differs between them (\x85, \x1c-\x1f)
+NOT_BLANK = (r"[^\t-\r\x1c-\x20\x85\xa0\u1680\u2000-\u200a\u2028\u2029\u202f\u205f"
+             r"\u3000]")
 PositiveVec3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3, max_length=3)]
 Mat3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
 Branch = Literal[BRANCHES]  # type: ignore[valid-type]
@@ -67,7 +71,7 @@ class Gun(_In):
 
 
 class Hole(_In):
-    id: str = Field(min_length=1, pattern=r"\S", description="unique within the pattern, "
+    id: str = Field(min_length=1, pattern=NOT_BLANK, description="unique within the pattern, "
                     "not blank")
     position: Vec3 = Field(description="panel frame [m]")
     normal: Vec3 | None = Field(None, description="unit push direction into the panel, "
@@ -116,7 +120,18 @@ class PlanOptions(_In):
                                                   "fires [m]")
 
 
+_EXAMPLE_PLAN = {  # three holes of examples/curved_panel.json: plans in about a second
+    "holes": [{"id": f"s6-06{k}", "position": [-0.5646424733950354, 0.225 + 0.025 * k,
+                                                0.17466438509032167],
+               "normal": [0.5646424733950354, 0.0, 0.8253356149096783]} for k in range(3)],
+    "frame": {"translation": [0.55, 0.0, -0.15], "rpy": [0.0, 1.5707963267948966, 0.0]},
+    "options": {"timing": "toppra"},
+}
+
+
 class PlanRequest(HolePattern):
+    model_config = ConfigDict(**_In.model_config, json_schema_extra={"examples": [_EXAMPLE_PLAN]})
+
     limits: Limits = Field(default_factory=Limits)
     start_q: Vec3 | None = Field(None, description="[rad]; null: the robot's home")
     options: PlanOptions = Field(default_factory=PlanOptions)

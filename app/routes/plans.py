@@ -42,7 +42,7 @@ PlanId = Annotated[str, Path(description="the plan's id (from POST /v1/plans)", 
                              max_length=64)]
 Format = Literal[FORMATS]  # type: ignore[valid-type]
 Effort = Literal[EFFORTS]  # type: ignore[valid-type]
-JointName = Annotated[str, StringConstraints(min_length=1, max_length=64, pattern=r"^\S+$")]
+JointName = Annotated[str, StringConstraints(min_length=1, max_length=64, pattern=r"^[!-~]+$")]
 RateHz = Annotated[float, Query(ge=MIN_RATE_HZ, le=MAX_RATE_HZ, allow_inf_nan=False,
                                 description="[Hz]")]
 EffortQuery = Annotated[Effort, Query(
@@ -54,6 +54,7 @@ JointNames = Annotated[list[JointName], Query(
     description="the names of j1, j2, j3 in the download (repeat the parameter three times); "
                 "default RIVETPLAN_JOINT_NAMES, else the robot model's")]
 PlotKind = Literal[plots.PLAN_PLOT_KINDS]  # type: ignore[valid-type]
+MAX_OFFSET = 2**31 - 1  # every SQL backend's integer: a larger one could only be a mistake
 PLOT_MAX_SAMPLES = 200_000  # plots sample a long plan more coarsely than 1 kHz
 
 
@@ -119,6 +120,9 @@ PLAN_LINKS = {
                             "description": "the plan's trajectory, once done"},
     "plot_plan": {"operationId": "plot_plan", "parameters": {"plan_id": "$response.body#/id"},
                   "description": "the plan's pictures, once done"},
+    "download_trajectory_csv": {"operationId": "download_trajectory_csv",
+                                "parameters": {"plan_id": "$response.body#/id"},
+                                "description": "the plan's trajectory as CSV, once done"},
 }
 LOCATION = {"Location": {"description": "/v1/plans/{id}", "schema": {"type": "string"}}}
 
@@ -152,7 +156,8 @@ def create_plan(body: PlanRequest, response: Response, state: State) -> dict:
 @router.get("/v1/plans", response_model=PlanList, responses=error_responses(422))
 def list_plans(state: State,
                limit: Annotated[int, Query(ge=1, le=1000, description="at most this many")] = 100,
-               offset: Annotated[int, Query(ge=0, description="skip this many (newest first)")]
+               offset: Annotated[int, Query(ge=0, le=MAX_OFFSET,
+                                            description="skip this many (newest first)")]
                = 0) -> dict:
     return {"plans": state.store.list(limit, offset)}
 
