@@ -1,7 +1,8 @@
 """A bounded schemathesis run against /openapi.json: no 5xx, no response outside the schema.
 
 Creating plans is left out (each example would plan; tests/app/test_plans_api.py covers it);
-every other operation gets a few dozen generated requests, valid and invalid.
+every other operation gets a few dozen generated requests, valid and invalid. The full run,
+every check against the live server with and without an API key, is README's (schemathesis.toml).
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ from dynamics.vibration_map import MapGrid, build_map
 
 CHECKS = [checks.not_a_server_error, checks.status_code_conformance,
           checks.content_type_conformance, checks.response_schema_conformance,
-          checks.response_headers_conformance]
+          checks.response_headers_conformance, checks.negative_data_rejection,
+          checks.missing_required_header, checks.unsupported_method,
+          checks.allow_header_conformance]
 
 _DIR = Path(tempfile.mkdtemp(prefix="rivetplan-schemathesis-"))
 APP = create_app(Settings(data_dir=_DIR / "data", map_file=_DIR / "map30.npz", max_holes=50,
