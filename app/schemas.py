@@ -433,8 +433,12 @@ def plan_body(plan_id: str, created: datetime, status: str, progress: float, req
               result: dict | None, error: dict | None) -> dict:
     """The Plan body of API.md from what the store holds."""
     result = result or {}
+    summary = result.get("summary")
+    if summary is not None and "settling_time_s" not in summary:  # stored before it existed
+        summary = {**summary, "settling_time_s": summary["cycle_time_s"]
+                   - summary["motion_time_s"] - summary["riveting_time_s"]}
     return {"id": plan_id, "created": created, "status": status, "progress": progress,
-            "error": error, "request": request, "summary": result.get("summary"),
+            "error": error, "request": request, "summary": summary,
             "order": result.get("order", []), "holes": result.get("holes", []),
             "rejected": result.get("rejected", []), "links": plan_links(plan_id)}
 

@@ -354,3 +354,26 @@ def test_request_models_carry_every_field_of_the_core_types():
     assert set(schemas.Gun.model_fields) == {f.name for f in fields(Gun)}
     assert set(schemas.PlanOptions.model_fields) == {f.name for f in fields(PlanOptions)}
     assert set(schemas.Limits.model_fields) == set(paper_robot().limits.names())
+
+
+def test_joint_names_and_base_frame_settings(monkeypatch):
+    monkeypatch.setenv("RIVETPLAN_JOINT_NAMES", "shoulder, upper_arm,forearm")
+    monkeypatch.setenv("RIVETPLAN_BASE_FRAME", "cell/base")
+    s = Settings()
+    assert s.joint_names == ("shoulder", "upper_arm", "forearm") and s.base_frame == "cell/base"
+    monkeypatch.setenv("RIVETPLAN_JOINT_NAMES", "a,a,b")
+    with pytest.raises(ValueError, match="3 distinct non-empty names"):
+        Settings()
+    monkeypatch.setenv("RIVETPLAN_JOINT_NAMES", "")
+    assert Settings().joint_names is None
+
+
+def test_a_summary_stored_before_settling_time_existed_still_adds_up():
+    from app.schemas import Summary, plan_body
+
+    old = {"n_holes": 1, "n_planned": 1, "n_rejected": 0, "cycle_time_s": 3.0,
+           "motion_time_s": 1.0, "riveting_time_s": 0.5, "max_abs_torque_nm": [1.0, 1.0, 1.0],
+           "max_abs_rigid_torque_nm": [1.0, 1.0, 1.0], "max_tip_deflection_m": 1e-3,
+           "max_residual_vibration_m": 1e-5, "solve_time_s": 0.1}
+    body = plan_body("p", None, "done", 1.0, {}, {"summary": old}, None)
+    assert Summary.model_validate(body["summary"]).settling_time_s == 1.5
