@@ -266,7 +266,8 @@ def test_openapi_describes_every_endpoint_and_its_errors(client):
                     assert ref.endswith("/Error"), (method, path, status)
     post = paths["/v1/plans"]["post"]["responses"]
     assert {"201", "202", "413", "415", "422", "503"} <= set(post)
-    assert {"get_plan", "download_trajectory", "plot_plan"} == set(post["201"]["links"])
+    assert {"get_plan", "download_trajectory", "download_trajectory_csv",
+            "plot_plan"} == set(post["201"]["links"])
     plan = doc["components"]["schemas"]["Plan"]
     assert set(plan["required"]) == {"id", "created", "status", "progress", "error", "request",
                                      "summary", "order", "holes", "rejected", "links"}

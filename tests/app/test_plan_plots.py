@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from app import plots
-from tests.app.test_formats import synthetic
+from tests.planner.test_export import synthetic
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
