@@ -17,6 +17,7 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_WARM_POOL | true | start the workers of large plans (and their solvers) at start-up |
 | RIVETPLAN_JOINT_NAMES | the robot model's (j1,j2,j3) | joint names of the downloads, `a,b,c` |
 | RIVETPLAN_BASE_FRAME | base_link | frame_id of the joint_trajectory download's header |
+| RIVETPLAN_MAX_CANDIDATES | 5000 | placement advice over more candidate frames gets 413 too_large |
 """
 
 from __future__ import annotations
@@ -78,6 +79,8 @@ class Settings(BaseSettings):
             return check_joint_names(value)
         except InvalidParameterError as exc:
             raise ValueError(exc.message) from None
+    max_candidates: int = Field(
+        default=5000, ge=1, description="candidate frames allowed in one placement advice")
 
     @field_validator("database_url", "map_file", "api_key", mode="before")
     @classmethod

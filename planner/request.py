@@ -15,6 +15,7 @@ from planner.suitability import UNSUITABLE_ABOVE_M
 
 ORDERINGS = ("optimize", "as_given")
 TIMINGS = ("ocp", "ruckig", "toppra")
+PEER_TIMINGS = ("zvd", "ruckig_jerk")  # the shaped peers: for benchmarks, not in the API
 # [s per E_tol]: the OCP's weight of the residual modal energy (planner.motion.request)
 DEFAULT_VIBRATION_WEIGHT = MoveOptions().vibration_weight_s
 SETTLE_TOLERANCE_M = DEFAULT_TOLERANCE_M  # [m] residual tip amplitude at which the gun fires
@@ -41,6 +42,9 @@ class PlanOptions:
     wait : bool -- answer when done (True) or at once with a running plan (the service)
     return_to_start : bool -- end the plan back at the start pose
     settle_tolerance_m : float, [m] -- residual tip amplitude at which the gun fires
+    cancel_ringing : bool -- each move starts from the ringing the last rivet left and (OCP)
+        cancels it on the way; False plans every move from rest (the first round's OCP: the
+        ringing is then waited out), for comparison
     """
 
     ordering: str = "optimize"
@@ -52,11 +56,12 @@ class PlanOptions:
     wait: bool = True
     return_to_start: bool = False
     settle_tolerance_m: float = SETTLE_TOLERANCE_M
+    cancel_ringing: bool = True
 
     def __post_init__(self):
         if self.ordering not in ORDERINGS:
             _bad("ordering", self.ordering, f"one of {list(ORDERINGS)}")
-        if self.timing not in TIMINGS:
+        if self.timing not in TIMINGS + PEER_TIMINGS:
             _bad("timing", self.timing, f"one of {list(TIMINGS)}")
         for name in (
             "vibration_weight",

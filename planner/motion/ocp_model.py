@@ -13,7 +13,8 @@ rest at both ends), and everything else follows in closed form from the hat func
     arrival             : sum_m a~_m = 0 (at rest), h~^2 sum_m (N - m) a~_m = d~ (on target).
 
 Decision vector w = [T~, a~ ((N-1) x 3, row-major), Z (Re z_i, Im z_i of the three modes at
-arrival, over z_ref), s (the residual bound's slack)] and, in the exact-torque variant, the
+arrival, over z_ref), s (the residual bound's slack), tau~ (the wait after arrival before the
+first blow, over T_ref)] and, in the exact-torque variant, the
 lifted knot states x = (q~_k, qd~_k), k = 1 .. N-1 ((N-1) x 6), which keep the torque rows
 sparse. Constraints g, in this order (`OcpLayout`):
 
@@ -22,8 +23,10 @@ sparse. Constraints g, in this order (`OcpLayout`):
    non-convex Hessian and crawl on a few torque-limited moves);
 2. arrival at rest on the target (6);
 3. modal state at arrival: Z - z(a~, T~) / z_ref = 0 (6), z below;
-4. residual tip amplitude at arrival, sum_i c_i sqrt(|z_i|^2 / w_di^2 + eps_i^2) / tol - s
-   <= fraction (1): |z_i| / w_di is the amplitude of mode i, c_i = |J phi_i|; eps_i smooths
+4. residual tip amplitude at the first blow, sum_i c_i e^{-sigma_i tau} sqrt(|z_i|^2 / w_di^2
+   + eps_i^2) / tol - s <= fraction (1) (a mode the move cannot cancel, e.g. the top mode
+   against the jerk limit, is waited out: the OCP minimises the time to fire, T + tau):
+   |z_i| / w_di is the amplitude of mode i, c_i = |J phi_i|; eps_i smooths
    the root; s >= 0 is a slack priced in the objective (an exact penalty: s = 0 whenever the
    bound can be met at a price below w_slack), so the NLP is always feasible;
 5. (exact torque) the lifted knot states: qd~_k = qd~_{k-1} + h~ (a~_{k-1} + a~_k) / 2 and
@@ -44,15 +47,20 @@ sparse. Constraints g, in this order (`OcpLayout`):
      torque rows' curvature (their Jacobian is exact) unless asked for the exact one: the
      torque Hessian was three quarters of the solve time and the iterations hardly change.
 Acceleration limits are bounds on a~ (exact: acceleration is piecewise linear).
-Objective: T~ + (w_vib / T_ref) E / E_tol + w_jerk int (j / j_max)^2 dt~ + (w_slack / T_ref) s.
+Objective: T~ + tau~ + (w_vib / T_ref) E / E_tol + w_jerk int (j / j_max)^2 dt~ + (w_slack /
+T_ref) s, E the modal energy at the first blow.
 
 Residual vibration (MODEL.md): eta_i'' + 2 zeta w_i eta_i' + w_i^2 eta_i = f_i(t) with
-f = -Phi^T M qdd(t). With lambda = -sigma + i w_d the complex state z' = lambda z + f (eta =
-Im z / w_d, eta' = Im(lambda z) / w_d) propagates exactly over an interval with piecewise-linear
-forcing: z_{k+1} = E z_k + alpha f_k + beta f_{k+1}, E = e^{lambda h}, alpha = h (phi1 - phi2),
-beta = h phi2, phi1(x) = (e^x - 1) / x, phi2(x) = (e^x - 1 - x) / x^2 at x = lambda h (series
-for small |x|): the first-order-hold closed form of `dynamics.response.motion_response`.
-From rest, z_N = sum_m f_m E^{N-1-m} (alpha + beta E).
+f = -Phi^T M qdd(t), the modes those of the pose the arm is at: interval k has the modes of a
+reference path at its mid-time (`ocp_modes`: omega_k, P_k = Phi_k^T M_k, and R_k mapping its
+modal coordinates into the next interval's, the target's after the last). With lambda =
+-sigma + i w_d the complex state z' = lambda z + f (eta = Im z / w_d, eta' = Im(lambda z) / w_d)
+propagates exactly over an interval with piecewise-linear forcing: z_{k+1} = E z_k + alpha f_k
++ beta f_{k+1}, E = e^{lambda h}, alpha = h (phi1 - phi2), beta = h phi2, phi1(x) = (e^x - 1) /
+x, phi2(x) = (e^x - 1 - x) / x^2 at x = lambda h (series for small |x|), then crosses into the
+next interval's modes through (eta, eta'). It starts from the departure state z_init (the
+ringing the move starts in); d (z_offset) corrects what is left between this model and the
+exact propagation of the emitted move (`ocp_problem`).
 """
 
 from __future__ import annotations
@@ -70,6 +78,7 @@ from dynamics.robot import RobotModel
 logger = logging.getLogger(__name__)
 
 SERIES_BELOW = 1e-2  # |lambda h| below which phi1, phi2 use their Taylor series
+PIECE_PARAMS = 21  # per interval: omega (3), P row-major (9), R row-major (9) (`ocp_modes`)
 
 # parameter vector layout (name, size)
 PARAMS = (
@@ -90,6 +99,8 @@ PARAMS = (
     ("w_vib", 1),  # vibration weight / T_ref
     ("w_jerk", 1),  # jerk weight (relative to the move time)
     ("w_slack", 1),  # price of the residual bound's slack / T_ref
+    ("z_init", 6),  # departure modal state (Re, Im of z_i) in interval 0's modes / z_ref
+    ("z_offset", 6),  # model correction of the arrival state (Re, Im) / z_ref
 )
 
 
@@ -114,6 +125,7 @@ class OcpLayout:
     a: slice
     z: slice
     slack: slice
+    wait: slice
     x: slice
     g_jerk: slice
     g_end: slice
@@ -136,10 +148,10 @@ def _slices(sizes) -> list[slice]:
 def layout(n: int, velocity: bool, torque: bool, linear: bool = False) -> OcpLayout:
     lifted = torque and not linear
     n_a, n_x = 3 * (n - 1), (6 * (n - 1) if lifted else 0)
-    _, a, z, slack, x = _slices([1, n_a, 6, 1, n_x])
+    _, a, z, slack, wait, x = _slices([1, n_a, 6, 1, 1, n_x])
     n_vel = 0 if not velocity else (3 if lifted else 6) * (n - 1)
     groups = _slices([6 * n, 6, 6, 1, n_x, n_vel, 3 * (2 * n - 1) if torque else 0])
-    return OcpLayout(n, 8 + n_a + n_x, groups[-1].stop, a, z, slack, x, *groups)
+    return OcpLayout(n, 9 + n_a + n_x, groups[-1].stop, a, z, slack, wait, x, *groups)
 
 
 @dataclass
@@ -222,7 +234,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
     lay = layout(n, velocity, torque, linear)
     w = ca.SX.sym("w", lay.n_w)
     n_lin = 12 * (2 * n - 1) if linear else 0
-    p = ca.SX.sym("p", N_PARAMS + n_lin)
+    p = ca.SX.sym("p", N_PARAMS + PIECE_PARAMS * n + n_lin)
     ps = {k: p[s] for k, s in param_slices().items()}
     t_s = w[0]
     h = t_s / n
@@ -239,39 +251,53 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
         (h**2 * sum((n - m) * acc[m] for m in range(1, n))).T,
     )
 
-    # modal state at arrival
+    # modal state at arrival: interval by interval with the modes of the pose the arm is at
+    # (`ocp_modes`: omega_k, P_k, R_k per interval), from the departure state z_init
     zeta, omega, z_ref = ps["zeta"], ps["omega"], ps["z_ref"]
     sigma = zeta * omega
     wd = omega * ca.sqrt(1 - zeta**2)
     h_phys = h * ps["t_ref"]
-    part = ca.reshape(ps["participation"], 3, 3).T
     f_scale = ps["scale"] / ps["t_ref"] ** 2 / z_ref
-    forces = [-(part @ acc[m].T) * f_scale for m in range(n + 1)]
+    pieces = ca.reshape(p[N_PARAMS : N_PARAMS + PIECE_PARAMS * n], PIECE_PARAMS, n)
+    zs = [(ps["z_init"][2 * i], ps["z_init"][2 * i + 1]) for i in range(3)]
+    root = ca.sqrt(1 - zeta**2)
+    for k in range(n):
+        om_k = pieces[0:3, k]
+        part_k = ca.reshape(pieces[3:12, k], 3, 3).T
+        remap_k = ca.reshape(pieces[12:21, k], 3, 3).T
+        f0 = -(part_k @ acc[k].T) * f_scale
+        f1 = -(part_k @ acc[k + 1].T) * f_scale
+        etas, eta_ds = [], []
+        for i in range(3):
+            sig_i, wd_i = zeta * om_k[i], om_k[i] * root
+            p1, p2 = _phi12(-sig_i * h_phys, wd_i * h_phys)
+            alpha = (h_phys * (p1[0] - p2[0]), h_phys * (p1[1] - p2[1]))
+            beta = (h_phys * p2[0], h_phys * p2[1])
+            ex = (ca.exp(-sig_i * h_phys) * ca.cos(wd_i * h_phys),
+                  ca.exp(-sig_i * h_phys) * ca.sin(wd_i * h_phys))
+            zr = ex[0] * zs[i][0] - ex[1] * zs[i][1] + alpha[0] * f0[i] + beta[0] * f1[i]
+            zi = ex[0] * zs[i][1] + ex[1] * zs[i][0] + alpha[1] * f0[i] + beta[1] * f1[i]
+            eta = zi / wd_i
+            etas.append(eta)
+            eta_ds.append(zr - sig_i * eta)
+        eta_v, eta_dv = remap_k @ ca.vertcat(*etas), remap_k @ ca.vertcat(*eta_ds)
+        nxt = pieces[0:3, k + 1] if k + 1 < n else omega
+        zs = [(eta_dv[i] + zeta * nxt[i] * eta_v[i], nxt[i] * root * eta_v[i]) for i in range(3)]
     z_rows, tip, energy = [], 0, 0
     for i in range(3):
-        f1, f2 = _phi12(-sigma[i] * h_phys, wd[i] * h_phys)
-        alpha = (h_phys * (f1[0] - f2[0]), h_phys * (f1[1] - f2[1]))
-        beta = (h_phys * f2[0], h_phys * f2[1])
-        zr, zi = 0, 0
-        for m in range(1, n):
-            steps = n - 1 - m
-            decay = ca.exp(-sigma[i] * h_phys * steps)
-            ep = (decay * ca.cos(wd[i] * h_phys * steps), decay * ca.sin(wd[i] * h_phys * steps))
-            e1 = (decay * ca.exp(-sigma[i] * h_phys) * ca.cos(wd[i] * h_phys * (steps + 1)),
-                  decay * ca.exp(-sigma[i] * h_phys) * ca.sin(wd[i] * h_phys * (steps + 1)))
-            c = (alpha[0] * ep[0] - alpha[1] * ep[1] + beta[0] * e1[0] - beta[1] * e1[1],
-                 alpha[0] * ep[1] + alpha[1] * ep[0] + beta[0] * e1[1] + beta[1] * e1[0])
-            zr += c[0] * forces[m][i]
-            zi += c[1] * forces[m][i]
+        zr = zs[i][0] + ps["z_offset"][2 * i]
+        zi = zs[i][1] + ps["z_offset"][2 * i + 1]
         zw_r, zw_i = w[lay.z.start + 2 * i], w[lay.z.start + 2 * i + 1]
         z_rows += [zw_r - zr, zw_i - zi]
         zr_phys, zi_phys = zw_r * z_ref, zw_i * z_ref
-        tip += ps["mode_tip"][i] * ca.sqrt(
+        # at the first blow, the wait after arrival later: each mode decays by e^{-sigma tau}
+        decay = ca.exp(-sigma[i] * w[lay.wait.start] * ps["t_ref"])
+        tip += ps["mode_tip"][i] * decay * ca.sqrt(
             (zr_phys**2 + zi_phys**2) / wd[i] ** 2 + ps["eps"][i] ** 2
         )
         eta = zi_phys / wd[i]
         eta_d = (-sigma[i] * zi_phys + wd[i] * zr_phys) / wd[i]
-        energy += 0.5 * (eta_d**2 + omega[i] ** 2 * eta**2)
+        energy += 0.5 * decay**2 * (eta_d**2 + omega[i] ** 2 * eta**2)
     g_modal = ca.vertcat(*z_rows)
     slack = w[lay.slack.start]
     g_res = tip / ps["tol"] - slack
@@ -296,7 +322,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
             cum = cum + acc[k]
         groups.append(ca.vertcat(*rows))
     if linear:
-        lin = ca.reshape(p[N_PARAMS:], 12, 2 * n - 1)  # column j: M_j row-major, then b_j
+        lin = ca.reshape(p[N_PARAMS + PIECE_PARAMS * n :], 12, 2 * n - 1)  # M_j, then b_j
         points = [acc[k] for k in range(1, n)] + [(acc[k] + acc[k + 1]) / 2 for k in range(n)]
         rows = []
         for j, a_p in enumerate(points):
@@ -326,6 +352,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
     jerk_sq = sum(ca.sumsqr(jerk[k] / kappa) for k in range(n)) * h  # int (j/j_max)^2 dt~
     objective = (
         t_s
+        + w[lay.wait.start]
         + ps["w_vib"] * energy / ps["e_tol"]
         + ps["w_jerk"] * jerk_sq
         + ps["w_slack"] * slack
@@ -336,7 +363,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
         "ipopt.sb": "yes",
         "ipopt.tol": 1e-5,
         "ipopt.constr_viol_tol": 1e-6,  # the arrival is made exact afterwards (projection)
-        "ipopt.max_iter": 100,
+        "ipopt.max_iter": 250,  # moves that cancel a carried ringing need more than 100
         # the warm start is near the optimum: start the barrier low and decrease it
         # monotonically (the adaptive rule spent half of each solve choosing mu), keep the
         # point as given

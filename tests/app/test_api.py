@@ -293,7 +293,7 @@ def test_one_schema_per_model_and_readable_operation_ids(client):
     assert {"create_plan", "get_plan", "list_plans", "download_trajectory",
             "download_trajectory_csv", "plot_plan", "get_robot", "analyse_pose",
             "assess_suitability", "get_map", "get_map_slice", "get_health",
-            "get_readiness"} == ops
+            "get_readiness", "advise_placement", "advise_blow_rate"} == ops
     for item in doc["paths"].values():
         for op in item.values():
             assert "200" in op["responses"] or "201" in op["responses"]
