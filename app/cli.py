@@ -46,6 +46,9 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespa
 
 
 def main(argv: list[str] | None = None) -> int:
+    from rivetplan._install import check_packages
+
+    check_packages()  # ForeignPackageError before anything imports a stranger's package
     parser = build_parser()
     args = _parse(parser, list(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")

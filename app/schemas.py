@@ -15,7 +15,7 @@ from dataclasses import asdict
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, RootModel
+from pydantic import BaseModel, ConfigDict, Field
 
 from dynamics.impact import Gun as CoreGun
 from dynamics.kinematics import BRANCHES
@@ -36,6 +36,11 @@ from planner.suitability import CLASSES, HoleVerdict
 from planner.trajectory import PHASES
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+# a character that is not whitespace to Python's str.strip(), spelled the same for JSON Schema's
+# (ECMA 262) regular expressions and Python's: \S differs between them (\x85, \x1c-\x1f)
+NOT_BLANK = (r"[^\t-\r\x1c-\x20\x85\xa0\u1680\u2000-\u200a\u2028\u2029\u202f\u205f"
+             r"\u3000]")
+PositiveVec3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3, max_length=3)]
 Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 Mat3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
 Branch = Literal[BRANCHES]  # type: ignore[valid-type]
@@ -63,16 +68,19 @@ class Gun(_In):
     """The rivet gun (SI). `direction`: unit push direction in the base frame; null: the
     hole's normal where it has one, else (1, 0, 0)."""
 
-    force_n: float = Field(_GUN.force_n, description="peak force of each blow [N]")
+    force_n: float = Field(_GUN.force_n, gt=0, description="peak force of each blow [N]")
     direction: Vec3 | None = Field(None, description="unit push direction, base frame")
-    frequency_hz: float = Field(_GUN.frequency_hz, description="blow rate [Hz]")
-    blows: int = Field(_GUN.blows, description="blows per rivet")
-    pulse_width_s: float = Field(_GUN.pulse_width_s, description="half-sine width [s]")
-    damping_ratio: float = Field(_GUN.damping_ratio, description="modal damping ratio")
+    frequency_hz: float = Field(_GUN.frequency_hz, gt=0, description="blow rate [Hz]")
+    blows: int = Field(_GUN.blows, ge=1, le=10_000, description="blows per rivet")
+    pulse_width_s: float = Field(_GUN.pulse_width_s, gt=0,
+                                 description="half-sine width [s], below 1 / frequency_hz")
+    damping_ratio: float = Field(_GUN.damping_ratio, ge=0, lt=1,
+                                 description="modal damping ratio")
 
 
 class Hole(_In):
-    id: str = Field(description="unique within the pattern")
+    id: str = Field(min_length=1, pattern=NOT_BLANK, description="unique within the pattern, "
+                    "not blank")
     position: Vec3 = Field(description="panel frame [m]")
     normal: Vec3 | None = Field(None, description="unit push direction into the panel, "
                                                   "panel frame; null: none")
@@ -95,10 +103,10 @@ class HolePattern(_In):
 class Limits(_In):
     """Per-joint limits, j1..j3; each null one is the robot's."""
 
-    velocity: Vec3 | None = Field(None, description="[rad/s]")
-    acceleration: Vec3 | None = Field(None, description="[rad/s^2]")
-    jerk: Vec3 | None = Field(None, description="[rad/s^3]")
-    torque: Vec3 | None = Field(None, description="rigid-body torque [N m]")
+    velocity: PositiveVec3 | None = Field(None, description="[rad/s]")
+    acceleration: PositiveVec3 | None = Field(None, description="[rad/s^2]")
+    jerk: PositiveVec3 | None = Field(None, description="[rad/s^3]")
+    torque: PositiveVec3 | None = Field(None, description="rigid-body torque [N m]")
 
 
 class RobustBand(_In):
@@ -123,18 +131,18 @@ class RobustBand(_In):
 class PlanOptions(_In):
     ordering: Literal[ORDERINGS] = _OPTIONS.ordering  # type: ignore[valid-type]
     timing: Literal[TIMINGS] = _OPTIONS.timing  # type: ignore[valid-type]
-    vibration_weight: float = Field(_OPTIONS.vibration_weight,
+    vibration_weight: float = Field(_OPTIONS.vibration_weight, ge=0,
                                     description="weight of the residual vibration in the OCP")
-    max_tip_deflection_m: float = Field(_OPTIONS.max_tip_deflection_m,
+    max_tip_deflection_m: float = Field(_OPTIONS.max_tip_deflection_m, gt=0,
                                         description="holes above it are unsuitable [m]")
     reject_unsuitable: bool = _OPTIONS.reject_unsuitable
-    time_limit_s: float = Field(_OPTIONS.time_limit_s,
+    time_limit_s: float = Field(_OPTIONS.time_limit_s, gt=0,
                                 description="[s]; capped to RIVETPLAN_TIME_LIMIT_S")
     wait: bool = Field(_OPTIONS.wait, description="false: answer 202 at once, plan in the "
                                                   "background")
     return_to_start: bool = Field(_OPTIONS.return_to_start,
                                   description="end the plan back at start_q")
-    settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m,
+    settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m, gt=0,
                                       description="residual tip amplitude at which the gun "
                                                   "fires [m]")
     robust: RobustBand | None = Field(None, description="an uncertainty band of the arm: each "
@@ -146,7 +154,18 @@ class PlanOptions(_In):
                                              "moves planned from rest, the ringing waited out")
 
 
+_EXAMPLE_PLAN = {  # three holes of examples/curved_panel.json: plans in about a second
+    "holes": [{"id": f"s6-06{k}", "position": [-0.5646424733950354, 0.225 + 0.025 * k,
+                                                0.17466438509032167],
+               "normal": [0.5646424733950354, 0.0, 0.8253356149096783]} for k in range(3)],
+    "frame": {"translation": [0.55, 0.0, -0.15], "rpy": [0.0, 1.5707963267948966, 0.0]},
+    "options": {"timing": "toppra"},
+}
+
+
 class PlanRequest(HolePattern):
+    model_config = ConfigDict(**_In.model_config, json_schema_extra={"examples": [_EXAMPLE_PLAN]})
+
     limits: Limits = Field(default_factory=Limits)
     start_q: Vec3 | None = Field(None, description="[rad]; null: the robot's home")
     options: PlanOptions = Field(default_factory=PlanOptions)
@@ -366,7 +385,10 @@ class Summary(_Out):
     n_rejected: int
     cycle_time_s: float
     motion_time_s: float
-    riveting_time_s: float
+    riveting_time_s: float = Field(description="the blow trains [s]")
+    settling_time_s: float = Field(description="waiting at the holes for the vibration to "
+                                   "settle before the first blow [s]; cycle_time_s = "
+                                   "motion_time_s + settling_time_s + riveting_time_s")
     max_abs_torque_nm: Vec3 = Field(description="of tau_total (rigid + impact)")
     max_abs_rigid_torque_nm: Vec3 = Field(description="of tau_rigid, held to the limits")
     max_tip_deflection_m: float
@@ -409,46 +431,79 @@ class PlanList(_Out):
     plans: list[PlanListItem]
 
 
-class TrajectoryColumns(_Out):
-    """format=json"""
+class HoleEvent(_Out):
+    """When the gun works at one planned hole, on the trajectory's clock (time_from_start)."""
 
-    joint_names: list[str]
+    index: int = Field(ge=0, description="position in the order (the `hole` channel)")
+    id: str
+    arrival_s: float = Field(description="the move ends [s]")
+    fire_s: float = Field(description="the first blow [s]")
+    departure_s: float = Field(description="the blow train's window ends [s]")
+
+
+class TrajectoryColumns(_Out):
+    """format=json: every channel, columnar."""
+
+    joint_names: list[str] = Field(min_length=3, max_length=3)
     rate_hz: float
-    t: list[float]
-    q: list[Vec3]
-    qd: list[Vec3]
-    qdd: list[Vec3]
-    tau_rigid: list[Vec3]
-    tau_gravity: list[Vec3]
-    tau_impact: list[Vec3]
-    tau_total: list[Vec3]
-    deflection: list[Vec3]
+    t: list[float] = Field(description="[s]")
+    q: list[Vec3] = Field(description="[rad]")
+    qd: list[Vec3] = Field(description="[rad/s]")
+    qdd: list[Vec3] = Field(description="[rad/s^2]")
+    tau_rigid: list[Vec3] = Field(description="M qdd + H + G [N m]")
+    tau_gravity: list[Vec3] = Field(description="G [N m]")
+    tau_impact: list[Vec3] = Field(description="J^T e F(t) while the gun fires [N m]")
+    tau_total: list[Vec3] = Field(description="tau_rigid + tau_impact [N m]")
+    deflection: list[Vec3] = Field(description="the flexible joints' lag [rad]")
     phase: list[Literal[PHASES]]  # type: ignore[valid-type]
-    hole: list[int]
+    hole: list[int] = Field(description="index into the order, or -1 while moving")
+    events: list[HoleEvent] = Field(description="per planned hole, in order")
+
+
+class Time(_Out):
+    """builtin_interfaces/Time."""
+
+    sec: int
+    nanosec: int = Field(ge=0, lt=1_000_000_000)
+
+
+class Header(_Out):
+    """std_msgs/Header: stamp zero (the controller starts the trajectory on receipt)."""
+
+    stamp: Time
+    frame_id: str = Field(description="the robot's base frame (RIVETPLAN_BASE_FRAME)")
 
 
 class Duration(_Out):
+    """builtin_interfaces/Duration."""
+
     sec: int
     nanosec: int = Field(ge=0, lt=1_000_000_000)
 
 
 class JointTrajectoryPoint(_Out):
-    positions: Vec3
-    velocities: Vec3
-    accelerations: Vec3
-    effort: Vec3
+    """trajectory_msgs/JointTrajectoryPoint."""
+
+    positions: Vec3 = Field(description="[rad]")
+    velocities: Vec3 = Field(description="[rad/s]")
+    accelerations: Vec3 = Field(description="[rad/s^2]")
+    effort: list[float] = Field(min_length=0, max_length=3, description="empty (effort=none), "
+                                "or 3 torques [N m]: tau_rigid (effort=rigid) or tau_total "
+                                "(effort=total)")
     time_from_start: Duration
 
 
 class JointTrajectory(_Out):
-    """format=joint_trajectory: ROS trajectory_msgs/JointTrajectory as JSON."""
+    """format=joint_trajectory: ROS 2 trajectory_msgs/msg/JointTrajectory as JSON (header,
+    joint_names, points), with the companion keys events, phase and hole, which are not message
+    fields."""
 
-    joint_names: list[str]
+    header: Header
+    joint_names: list[str] = Field(min_length=3, max_length=3)
     points: list[JointTrajectoryPoint]
-
-
-class TrajectoryDownload(RootModel[TrajectoryColumns | JointTrajectory]):
-    """A JSON download: TrajectoryColumns (format=json) or JointTrajectory."""
+    events: list[HoleEvent] = Field(description="per planned hole, in order")
+    phase: list[Literal[PHASES]] = Field(description="per point")  # type: ignore[valid-type]
+    hole: list[int] = Field(description="per point: index into the order, or -1")
 
 
 class MapField(_Out):
@@ -626,8 +681,12 @@ def plan_body(plan_id: str, created: datetime, status: str, progress: float, req
               result: dict | None, error: dict | None) -> dict:
     """The Plan body of API.md from what the store holds."""
     result = result or {}
+    summary = result.get("summary")
+    if summary is not None and "settling_time_s" not in summary:  # stored before it existed
+        summary = {**summary, "settling_time_s": summary["cycle_time_s"]
+                   - summary["motion_time_s"] - summary["riveting_time_s"]}
     return {"id": plan_id, "created": created, "status": status, "progress": progress,
-            "error": error, "request": request, "summary": result.get("summary"),
+            "error": error, "request": request, "summary": summary,
             "order": result.get("order", []), "holes": result.get("holes", []),
             "rejected": result.get("rejected", []), "links": plan_links(plan_id)}
 
