@@ -144,7 +144,7 @@ class JerkTunedRuckigBackend:
 
     name: str = "ruckig_jerk"
     step: float = 0.98  # fine: the low-residual windows in the jerk scale are narrow
-    min_scale: float = 1e-3
+    min_scale: float = 0.05  # slower than this is slower than waiting
     bisections: int = 12
 
     def plan(self, request: MoveRequest) -> Move:
@@ -165,7 +165,8 @@ class JerkTunedRuckigBackend:
                     raise infeasible(request, self.name, "gravity alone breaks a torque limit")
                 prof = prof.time_scaled(k) if k > 1.0 else prof
             # the model of record from the departure state (the ringing it starts in)
-            return prof, residual_of(request, prof, tm).tip_amplitude
+            res = residual_of(request, prof, tm)
+            return prof, res.tip_amplitude, prof.duration + res.settle_time(tol)
 
         for _ in range(2):  # first without torque scaling (cheap); again with it if needed
             scale, prof = self._search(candidate, tol, request)
@@ -176,20 +177,27 @@ class JerkTunedRuckigBackend:
         return finish(request, prof, self.name, status, started, {"jerk_scale": scale})
 
     def _search(self, candidate, tol: float, request: MoveRequest) -> tuple[float, Profile]:
-        """Step the jerk scale down until the residual passes, then bisect the bracket."""
-        scale, failing = 1.0, None
-        prof, tip = candidate(scale)
+        """Step the jerk scale down (fine steps: the low-residual windows are narrow) until the
+        residual passes, keeping the scale with the earliest ready-to-fire time seen; bisect
+        towards a passing scale's faster neighbour. When no scale passes (a ringing too large
+        to cancel by slowing down), the earliest-ready one is taken and the arm waits."""
+        scale = 1.0
+        prof, tip, ready = candidate(scale)
+        best = (ready, scale, prof)
+        failing = None
         while tip > tol and scale > self.min_scale:
             failing = scale
             scale *= self.step
-            prof, tip = candidate(scale)
+            prof, tip, ready = candidate(scale)
+            if ready < best[0]:
+                best = (ready, scale, prof)
         if tip > tol:
-            raise infeasible(request, self.name, f"no jerk scale above {self.min_scale} settles")
+            return best[1], best[2]
         if failing is not None:
             lo, hi = scale, failing  # lo passes, hi fails
             for _ in range(self.bisections):
                 mid = 0.5 * (lo + hi)
-                p_mid, t_mid = candidate(mid)
+                p_mid, t_mid, _ = candidate(mid)
                 if t_mid <= tol:
                     lo, prof = mid, p_mid
                 else:

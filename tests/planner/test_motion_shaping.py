@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dynamics.response import motion_response, target_modes
-from planner.motion import JerkTunedRuckigBackend, MoveRequest, ZvdBackend
+from planner.motion import JerkTunedRuckigBackend, MoveRequest, ZvdBackend, plan_move
 from planner.motion.ruckig_backend import ruckig_profile
 from planner.motion.shaping import shaped, zvd_impulses
 from planner.validate import validate_move
@@ -68,7 +68,12 @@ def test_jerk_tuned_ruckig_arrives_settled():
     for req in random_requests(20, seed=22)[:13]:
         move = tuned.plan(req)
         assert_valid([move])
-        assert move.residual.tip_amplitude <= req.options.settle_tolerance_m
+        tol = req.options.settle_tolerance_m
+        if move.residual.tip_amplitude > tol:
+            # no scale down to min_scale settles: the earliest-ready one, never later than
+            # ruckig at the full jerk and a wait
+            rk = plan_move(req, "ruckig")
+            assert move.ready_time(tol) <= rk.ready_time(tol) * (1 + 1e-9)
         scale = move.info["jerk_scale"]
         assert 0 < scale <= 1
         peak = validate_move(move).peak_ratio["jerk"]
