@@ -27,6 +27,7 @@ from dynamics.propagation import free_transition, motion_vibration, pose_modes, 
 from dynamics.response import impact_end_state
 from dynamics.robot import paper_robot
 from dynamics.vibration_map import default_map
+from planner.band import Band
 from planner.pattern import pattern_from_dict
 from planner.plan import plan
 from planner.request import PlanOptions, PlanRequest
@@ -36,11 +37,11 @@ FLAT = Path(__file__).resolve().parent.parent / "examples" / "flat_panel.json"
 TOLERANCE_M = 5e-5
 
 
-def plan_flat(robot, zeta: float, timing: str):
+def plan_flat(robot, zeta: float, timing: str, robust=None):
     d = json.loads(FLAT.read_text())
     d["gun"] = {**d.get("gun", {}), "damping_ratio": zeta}
     pattern = pattern_from_dict(d, 5000)
-    opts = PlanOptions(timing=timing, time_limit_s=900.0)
+    opts = PlanOptions(timing=timing, time_limit_s=900.0, robust=robust)
     req = PlanRequest.for_robot(robot, pattern, options=opts)
     return plan(req, robot, default_map())
 
@@ -87,13 +88,16 @@ def main(argv=None) -> int:
               f"{np.round(100 * (cal.stiffness / truth.stiffness - 1), 3).tolist()} %, zeta "
               f"error {100 * (cal.damping_ratio / zeta - 1):.2f} %, band "
               f"{np.round(cal.band.stiffness_rel * 100, 3).tolist()} %")
-        rows = (("paper parameters (not identified)", base, 0.02),
-                ("calibrated robot file", cal.robot, cal.damping_ratio),
-                ("calibrated, zeta at its 95 % low end", cal.robot, cal.band.damping_ratio[0]),
-                ("truth's own parameters (nominal)", truth, zeta))
-        for label, robot, z in rows:
+        band = Band.from_identification(cal.band.to_dict())
+        rows = (("paper parameters (not identified)", base, 0.02, None),
+                ("calibrated robot file", cal.robot, cal.damping_ratio, None),
+                ("calibrated, zeta at its 95 % low end", cal.robot, cal.band.damping_ratio[0],
+                 None),
+                ("calibrated + robust (its intervals)", cal.robot, cal.damping_ratio, band),
+                ("truth's own parameters (nominal)", truth, zeta, None))
+        for label, robot, z, robust in rows:
             t0 = time.perf_counter()
-            res = plan_flat(robot, z, args.timing)
+            res = plan_flat(robot, z, args.timing, robust)
             amp = replay(res, truth, zeta)
             own = replay(res, robot, z)  # the planner's own view (sanity: all within)
             ok = np.mean(amp <= TOLERANCE_M * (1 + 1e-6))
