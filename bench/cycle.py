@@ -66,7 +66,7 @@ def main() -> None:
     args = ap.parse_args()
     robot, vmap = paper_robot(), default_map()
     print(f"{'pattern':8} {'method':12} {'cycle':>8} {'moving':>8} {'settling':>9} "
-          f"{'riveting':>9} {'floor':>8} {'c/floor':>8} {'settle%':>8} {'solve':>7}")
+          f"{'riveting':>9} {'floor':>8} {'c/floor':>8} {'settle%':>8} {'solve':>7} {'re-planned':>10}")
     for pname in args.patterns.split(","):
         pattern = _pattern(pname)
         for method in args.methods.split(","):
@@ -81,14 +81,15 @@ def main() -> None:
                    "moving_s": s.motion_time_s, "settling_s": settling,
                    "riveting_s": s.riveting_time_s, "floor_s": fl,
                    "cycle_over_floor": s.cycle_time_s / fl,
-                   "settling_share": settling / s.cycle_time_s, "solve_s": solve}
+                   "settling_share": settling / s.cycle_time_s, "solve_s": solve,
+                   "legs_replanned": res.stage_times_s.get("legs_replanned", 0)}
             if args.json:
                 print(json.dumps(row))
             else:
                 print(f"{pname:8} {method:12} {s.cycle_time_s:8.1f} {s.motion_time_s:8.1f} "
                       f"{settling:9.1f} {s.riveting_time_s:9.1f} {fl:8.1f} "
                       f"{s.cycle_time_s / fl:8.3f} {100 * settling / s.cycle_time_s:7.1f}% "
-                      f"{solve:7.1f}", flush=True)
+                      f"{solve:7.1f} {row['legs_replanned']:10d}", flush=True)
 
 
 if __name__ == "__main__":
