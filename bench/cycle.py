@@ -66,7 +66,8 @@ def main() -> None:
     args = ap.parse_args()
     robot, vmap = paper_robot(), default_map()
     print(f"{'pattern':8} {'method':12} {'cycle':>8} {'moving':>8} {'settling':>9} "
-          f"{'riveting':>9} {'floor':>8} {'c/floor':>8} {'settle%':>8} {'solve':>7} {'re-planned':>10}")
+          f"{'riveting':>9} {'floor':>8} {'c/floor':>8} {'settle%':>8} {'solve':>7} "
+          f"{'re-planned':>10}")
     for pname in args.patterns.split(","):
         pattern = _pattern(pname)
         for method in args.methods.split(","):
