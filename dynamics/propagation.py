@@ -28,6 +28,7 @@ import numpy as np
 
 from dynamics.kinematics import _as_poses
 from dynamics.modal import generalized_modes
+from dynamics.response import TargetModes
 from dynamics.rigid_body import mass_and_jacobian
 from dynamics.robot import RobotModel
 
@@ -35,38 +36,14 @@ DQ_PIECE_RAD = 0.01  # [rad] largest joint turn in one frozen piece (bench/propa
 MAX_PIECES_PER_INTERVAL = 400  # a cap: no knot interval is cut finer than this
 
 
-@dataclass(frozen=True)
-class PoseModes:
-    """Modes, mass matrix and Jacobian of a stack of n poses.
-
-    omega : (n, 3) [rad/s]; shapes : (n, 3, 3) mass-normalised columns; mass : (n, 3, 3)
-    [kg m^2]; jacobian : (n, 3, 3) [m/rad]
-    """
-
-    omega: np.ndarray
-    shapes: np.ndarray
-    mass: np.ndarray
-    jacobian: np.ndarray
-
-    @property
-    def participation(self) -> np.ndarray:
-        """Phi^T M, (n, 3, 3): eta = participation @ delta."""
-        return np.swapaxes(self.shapes, -1, -2) @ self.mass
-
-    @property
-    def mode_tip(self) -> np.ndarray:
-        """|J phi_i|, (n, 3), [m per unit modal amplitude]."""
-        return np.linalg.norm(self.jacobian @ self.shapes, axis=-2)
-
-
-def pose_modes(robot: RobotModel, q, stiffness=None) -> PoseModes:
-    """PoseModes at poses q, shape (n, 3), [rad]; `stiffness` (3,) [N m/rad] overrides the
+def pose_modes(robot: RobotModel, q, stiffness=None) -> TargetModes:
+    """TargetModes at poses q, shape (n, 3), [rad]; `stiffness` (3,) [N m/rad] overrides the
     robot's (a model drawn from an uncertainty band)."""
     q = np.atleast_2d(_as_poses(q))
     mass, jac = mass_and_jacobian(robot, q)
     k = robot.stiffness if stiffness is None else np.asarray(stiffness, dtype=float)
     modes = generalized_modes(mass, k)
-    return PoseModes(modes.omega, modes.shapes, mass, jac)
+    return TargetModes(modes.omega, modes.shapes, mass, jac)
 
 
 def _segment_integral(lam, h, u0, u1):
@@ -92,7 +69,7 @@ class PieceTransitions:
     c: np.ndarray
 
 
-def piece_transitions(modes: PoseModes, zeta: float, h) -> PieceTransitions:
+def piece_transitions(modes: TargetModes, zeta: float, h) -> PieceTransitions:
     """Exact transitions of each frozen piece (its modes, length h (m,) [s], linear qdd)."""
     h = np.asarray(h, dtype=float)[:, None]  # (m, 1)
     om = modes.omega
@@ -173,13 +150,13 @@ class MotionVibration:
     """The deflection along one motion under the model of record.
 
     t : (P + 1,) [s] piece boundaries; x : (P + 1, 6) [rad, rad/s] (d, d') there
-    modes : PoseModes of the P pieces; qdd : (P + 1, 3) [rad/s^2] at the boundaries
+    modes : TargetModes of the P pieces; qdd : (P + 1, 3) [rad/s^2] at the boundaries
     zeta : float; transition : (6, 6) -- the final state's dependence on the initial one
     """
 
     t: np.ndarray
     x: np.ndarray
-    modes: PoseModes
+    modes: TargetModes
     qdd: np.ndarray
     zeta: float
     transition: np.ndarray
@@ -196,7 +173,7 @@ class MotionVibration:
         k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
         tau = t - self.t[k]
         h = self.t[k + 1] - self.t[k]
-        sub = PoseModes(self.modes.omega[k], self.modes.shapes[k], self.modes.mass[k],
+        sub = TargetModes(self.modes.omega[k], self.modes.shapes[k], self.modes.mass[k],
                         self.modes.jacobian[k])
         frac = np.where(h > 0, tau / np.where(h > 0, h, 1.0), 0.0)[:, None]
         qdd_t = self.qdd[k] + frac * (self.qdd[k + 1] - self.qdd[k])
@@ -227,16 +204,16 @@ def motion_vibration(robot: RobotModel, zeta: float, profile, x0=None,
     return MotionVibration(t, x, modes, qdd, zeta, total)
 
 
-def free_transition(modes: PoseModes, zeta: float, tau) -> np.ndarray:
+def free_transition(modes: TargetModes, zeta: float, tau) -> np.ndarray:
     """State transition of free vibration at one frozen pose (modes of one pose, n = 1) over
     times tau (k,) [s] -> (k, 6, 6)."""
     tau = np.atleast_1d(np.asarray(tau, dtype=float))
-    rep = PoseModes(*(np.broadcast_to(a, (tau.size,) + a.shape[1:]) for a in
+    rep = TargetModes(*(np.broadcast_to(a, (tau.size,) + a.shape[1:]) for a in
                       (modes.omega, modes.shapes, modes.mass, modes.jacobian)))
     return piece_transitions(rep, zeta, np.maximum(tau, 1e-300)).a
 
 
-def modal_amplitudes(modes: PoseModes, zeta: float, x) -> np.ndarray:
+def modal_amplitudes(modes: TargetModes, zeta: float, x) -> np.ndarray:
     """Envelope amplitude of each mode, a_i^2 = eta_i^2 + ((eta_i' + zeta w_i eta_i) /
     w_di)^2, for states x (n, 6) in the modes of poses (n,) (or one pose) -> (n, 3)."""
     x = np.atleast_2d(x)
@@ -248,7 +225,7 @@ def modal_amplitudes(modes: PoseModes, zeta: float, x) -> np.ndarray:
     return np.sqrt(eta**2 + ((eta_d + sig * eta) / wd) ** 2)
 
 
-def tip_envelope(modes: PoseModes, zeta: float, x) -> np.ndarray:
+def tip_envelope(modes: TargetModes, zeta: float, x) -> np.ndarray:
     """MODEL.md's residual tip amplitude sum_i |J phi_i| a_i of states x (n, 6), [m], (n,)."""
     return (modes.mode_tip * modal_amplitudes(modes, zeta, x)).sum(axis=-1)
 
@@ -270,7 +247,7 @@ def final_states_over_models(robot: RobotModel, zetas, stiffnesses, profile, x0s
     trs = []
     for k_model, z in zip(stiffnesses, zetas, strict=True):
         m = generalized_modes(mass, k_model)
-        trs.append(piece_transitions(PoseModes(m.omega, m.shapes, mass, jac), float(z),
+        trs.append(piece_transitions(TargetModes(m.omega, m.shapes, mass, jac), float(z),
                                      np.diff(t)))
     a = np.stack([tr.a for tr in trs], axis=1)  # (P, K, 6, 6)
     forced = np.stack([np.einsum("mij,mj->mi", tr.b, qdd[:-1])

@@ -188,9 +188,11 @@ class MotionResponse:
 
 @dataclass(frozen=True)
 class TargetModes:
-    """What the motion response needs of the target pose (compute once per move).
+    """Modes, mass matrix and Jacobian of a pose (a move's target, compute once per move), or
+    of a stack of n poses (every leading axis below is then (n,)).
 
-    omega : (3,) [rad/s]; shapes : (3, 3); mass : (3, 3) [kg m^2]; jacobian : (3, 3) [m/rad]
+    omega : (3,) [rad/s]; shapes : (3, 3), mass-normalised columns; mass : (3, 3) [kg m^2];
+    jacobian : (3, 3) [m/rad]
     """
 
     omega: np.ndarray
@@ -200,13 +202,14 @@ class TargetModes:
 
     @property
     def participation(self) -> np.ndarray:
-        """Phi^T M, shape (3, 3): modal forcing is -participation @ qdd."""
-        return self.shapes.T @ self.mass
+        """Phi^T M, shape (..., 3, 3): eta = participation @ delta, and the modal forcing of a
+        motion is -participation @ qdd."""
+        return np.swapaxes(self.shapes, -1, -2) @ self.mass
 
     @property
     def mode_tip(self) -> np.ndarray:
-        """|J phi_i|, shape (3,), [m]."""
-        return np.linalg.norm(self.jacobian @ self.shapes, axis=0)
+        """|J phi_i|, shape (..., 3), [m per unit modal amplitude]."""
+        return np.linalg.norm(self.jacobian @ self.shapes, axis=-2)
 
 
 def target_modes(robot: RobotModel, q_target) -> TargetModes:

@@ -20,20 +20,20 @@ import math
 
 import numpy as np
 
-from dynamics.propagation import PoseModes, pose_modes
+from dynamics.propagation import pose_modes
 from dynamics.response import TargetModes
 from dynamics.robot import RobotModel
 from planner.motion.ocp_model import PIECE_PARAMS, modal_coefficients
 
 
-def path_modes(robot: RobotModel, profile, n: int) -> PoseModes:
+def path_modes(robot: RobotModel, profile, n: int) -> TargetModes:
     """Modes at the mid-time of each of n equal intervals of `profile` (its fractions of the
     duration, which is how the NLP's free-time grid sees them)."""
     frac = (np.arange(n) + 0.5) / n
     return pose_modes(robot, profile.evaluate(frac * profile.duration)[0])
 
 
-def piece_params(modes: PoseModes, tm: TargetModes) -> np.ndarray:
+def piece_params(modes: TargetModes, tm: TargetModes) -> np.ndarray:
     """The NLP's per-interval parameters, shape (21 n,), interval after interval."""
     n = modes.omega.shape[0]
     part = modes.participation  # (n, 3, 3)
