@@ -225,7 +225,7 @@ def test_download_returns_the_file(driver, downloads):
     lines = path.read_text().splitlines()
     duration = driver.execute_script("return window.rivetplan.arm.duration_s")
     assert path.name.endswith("-50hz.csv")
-    assert lines[0].startswith("t,q1,q2,q3,qd1") and lines[0].endswith("phase,hole")
+    assert lines[0].startswith("t,q1,q2,q3,qd1") and ",phase,hole," in lines[0]
     assert len(lines) - 1 == pytest.approx(duration * 50 + 1, abs=2)
 
 
