@@ -305,26 +305,40 @@ class MoveProblem:
         if grid.size == 0:
             grid = np.array([min(max(t_min, 1.0), t_top)])
         qinv = _jerk_metric_inverse(n)  # (3(n-1), 3(n-1))
-        # the grid in chunks from the fastest: most moves find their start in the first one
+        # the grid in chunks from the fastest: most moves find their start in the first one.
+        # Two kinds of start at each T~: every mode cancelled on arrival, or the top mode left
+        # to ring out during the wait (cancelling it may need far more jerk than waiting costs);
+        # the start with the earliest estimated first blow T~ + tau~ wins
+        opt = self.request.options
+        wd = self.tm.omega * math.sqrt(1 - opt.zeta**2)
+        bound = opt.residual_fraction * opt.settle_tolerance_m
+        best = None
         for lo in range(0, grid.size, GUESS_CHUNK):
             part = grid[lo : lo + GUESS_CHUNK]
-            cmat, rhs = self._constraints(part)
+            cmat_all, rhs_all = self._constraints(part)
+            gain, carried = self.modal_map(part)
             a0 = base.ravel()[None, :] / part[:, None] ** 2  # (K, 3(n-1))
-            cq = cmat @ qinv  # (K, 12, 3(n-1))
-            gram = cq @ np.swapaxes(cmat, 1, 2)  # (K, 12, 12)
-            miss = np.einsum("kij,kj->ki", cmat, a0) - rhs
-            lagr = np.linalg.solve(gram + 1e-300 * np.eye(12), miss[..., None])[..., 0]
-            a = a0 - np.einsum("kij,ki->kj", cq, lagr)
-            full = np.concatenate([np.zeros((part.size, 1, 3)), a.reshape(-1, n - 1, 3),
-                                   np.zeros((part.size, 1, 3))], axis=1)
-            jerk = np.abs(np.diff(full, axis=1)) / (part / n)[:, None, None] / self.kappa
-            acc = np.abs(full) / (self.request.limits.acceleration * self.a_scale)
-            worst = np.maximum(jerk.max(axis=(1, 2)), acc.max(axis=(1, 2)))
-            ok = np.flatnonzero(worst <= START_SLACK)
-            if ok.size:
-                k = int(ok[0])
-                t_scaled, a_start = float(part[k]), a[k].reshape(n - 1, 3)
+            for rows in (12, 10):
+                cmat, rhs = cmat_all[:, :rows], rhs_all[:, :rows]
+                cq = cmat @ qinv  # (K, rows, 3(n-1))
+                gram = cq @ np.swapaxes(cmat, 1, 2)
+                miss = np.einsum("kij,kj->ki", cmat, a0) - rhs
+                lagr = np.linalg.solve(gram + 1e-300 * np.eye(rows), miss[..., None])[..., 0]
+                a = a0 - np.einsum("kij,ki->kj", cq, lagr)
+                full = np.concatenate([np.zeros((part.size, 1, 3)), a.reshape(-1, n - 1, 3),
+                                       np.zeros((part.size, 1, 3))], axis=1)
+                jerk = np.abs(np.diff(full, axis=1)) / (part / n)[:, None, None] / self.kappa
+                acc = np.abs(full) / (self.request.limits.acceleration * self.a_scale)
+                worst = np.maximum(jerk.max(axis=(1, 2)), acc.max(axis=(1, 2)))
+                for k in np.flatnonzero(worst <= START_SLACK):
+                    z = carried[k] + a[k] @ gain[k]
+                    wait = self._wait(np.abs(z) / wd, bound) if math.isfinite(bound) else 0.0
+                    if best is None or part[k] + wait < best[0]:
+                        best = (float(part[k] + wait), float(part[k]), a[k].reshape(n - 1, 3))
+            if best is not None:
                 break
+        if best is not None:
+            _, t_scaled, a_start = best
         else:
             t_scaled = float(grid[0])
             a_start = base / t_scaled**2
