@@ -15,6 +15,13 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_BACKGROUND_ABOVE_HOLES | 200 | larger plans answer 202 and run in the background |
 | RIVETPLAN_GZIP_MIN_BYTES | 1000 | responses at least this large are gzipped when accepted |
 | RIVETPLAN_WARM_POOL | true | start the workers of large plans (and their solvers) at start-up |
+| RIVETPLAN_MAX_BLOW_SAMPLES | 200000000 | holes x 4 branches x blows x samples per blow (413) |
+| RIVETPLAN_MAX_SAMPLES_PER_RIVET | 1000000 | blows x samples per blow of one pose (413 above) |
+| RIVETPLAN_MAX_PLAN_DURATION_S | 36000 | a plan's estimated duration, moves and dwells [s] (413) |
+| RIVETPLAN_MAX_MOVE_SAMPLES | 60000 | one move's validation samples at 1 ms: a 60 s move (413) |
+| RIVETPLAN_MAX_DOWNLOAD_SAMPLES | 10000000 | rows of one download, duration x rate_hz (413) |
+| RIVETPLAN_MAX_DOWNLOADS | 2 | trajectory downloads streaming at once; more get 429 busy |
+| RIVETPLAN_MIN_FREE_BYTES | 50000000 | less free space: /readyz 503 store_unavailable |
 """
 
 from __future__ import annotations
@@ -23,6 +30,10 @@ from pathlib import Path
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from planner.budget import Budget
+
+_BUDGET = Budget()
 
 
 def _default_data_dir() -> Path:
@@ -54,6 +65,28 @@ class Settings(BaseSettings):
     warm_pool: bool = Field(
         default=True, description="start the planner's worker processes and build their "
         "solvers at start-up, so that the first large plan does not wait for them")
+
+    max_blow_samples: int = Field(default=_BUDGET.max_blow_samples, ge=1,
+                                  description="holes x branches x blows x samples per blow")
+    max_samples_per_rivet: int = Field(default=_BUDGET.max_samples_per_rivet, ge=1,
+                                       description="blows x samples per blow, one pose")
+    max_plan_duration_s: float = Field(default=_BUDGET.max_plan_duration_s, gt=0,
+                                       description="a plan's estimated duration [s]")
+    max_move_samples: int = Field(default=_BUDGET.max_move_samples, ge=1,
+                                  description="one move's validation samples (1 ms step)")
+    max_download_samples: int = Field(default=_BUDGET.max_download_samples, ge=1,
+                                      description="rows of one download (duration x rate)")
+    max_downloads: int = Field(default=2, ge=1, description="downloads streaming at once")
+    min_free_bytes: int = Field(default=50_000_000, ge=0,
+                                description="free space the store needs to be ready [B]")
+
+    def budget(self) -> Budget:
+        """The planner's work limits from these settings."""
+        return Budget(max_blow_samples=self.max_blow_samples,
+                      max_samples_per_rivet=self.max_samples_per_rivet,
+                      max_plan_duration_s=self.max_plan_duration_s,
+                      max_move_samples=self.max_move_samples,
+                      max_download_samples=self.max_download_samples)
 
     @field_validator("database_url", "map_file", "api_key", mode="before")
     @classmethod

@@ -68,9 +68,30 @@ class InterruptedPlanError(RivetplanError):
     code = "interrupted"
 
 
+class StoreUnavailableError(RivetplanError):
+    """The plan store cannot be written to (read-only, unreachable, failing writes)."""
+
+    code = "store_unavailable"
+
+
+class StoreFullError(StoreUnavailableError):
+    """The plan store's disk is full: a computed plan could not be stored."""
+
+    code = "insufficient_storage"
+
+
+class BusyError(RivetplanError):
+    """As many downloads as allowed are streaming; retry shortly."""
+
+    code = "busy"
+
+
 # The first matching class decides; order from specific to general.
 STATUS_BY_TYPE: tuple[tuple[type[RivetplanError], int], ...] = (
     (TooLargeError, 413),
+    (StoreFullError, 507),
+    (StoreUnavailableError, 503),
+    (BusyError, 429),
     (PlanTimeoutError, 503),
     (MapFileError, 503),
     (NotReadyError, 503),
@@ -85,7 +106,7 @@ STATUS_BY_TYPE: tuple[tuple[type[RivetplanError], int], ...] = (
 
 HTTP_CODES = {400: "bad_request", 401: "unauthorized", 404: "not_found",
               405: "method_not_allowed", 406: "not_acceptable", 409: "conflict", 413: "too_large",
-              415: "unsupported_media_type", 422: "invalid_request"}
+              415: "unsupported_media_type", 422: "invalid_request", 429: "busy"}
 
 
 def status_of(exc: RivetplanError) -> int:
@@ -122,10 +143,10 @@ def error_response(status: int, code: str, message: str, details: list | None = 
 
 def rivetplan_error_response(exc: RivetplanError) -> JSONResponse:
     status = status_of(exc)
-    if status >= 500 and not isinstance(exc, PlanTimeoutError | NotReadyError):
+    if status >= 500 and not isinstance(exc, PlanTimeoutError | NotReadyError | BusyError):
         logger.error("server-side error %s: %s %s", exc.code, exc.message, exc.details)
     headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
-    if status == 503:
+    if status in (429, 503, 507):
         headers = {"Retry-After": "5"}
     code = exc.code if status != 500 else "internal_error"
     return error_response(status, code, exc.message, exc.details, headers)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -62,26 +62,55 @@ def csv_header(joints: int = 3) -> list[str]:
     return cols + ["phase", "hole"]
 
 
-def iter_json(traj: Trajectory) -> Iterator[bytes]:
-    yield (f'{{"joint_names":{_dumps(list(traj.joint_names))},'
-           f'"rate_hz":{_dumps(float(traj.rate_hz))},"t":').encode()
-    yield "".join(_json_array(traj.t)).encode()
-    for name in CHANNELS:
-        yield f',"{name}":'.encode()
-        for part in _json_array(getattr(traj, name)):
-            yield part.encode()
-    yield b',"phase":' + _dumps(np.asarray(traj.phase).tolist()).encode()
-    yield b',"hole":' + _dumps(np.asarray(traj.hole).tolist()).encode() + b"}"
+Pieces = Callable[[], Iterator[Trajectory]]  # a fresh pass over the rows, piece by piece
 
 
-def iter_csv(traj: Trajectory) -> Iterator[bytes]:
-    yield (",".join(csv_header(len(traj.joint_names))) + "\n").encode()
-    phase, hole = np.asarray(traj.phase).tolist(), np.asarray(traj.hole).tolist()
-    for sl in _chunks(len(traj)):
-        block = np.column_stack([traj.t[sl]] + [getattr(traj, c)[sl] for c in CHANNELS])
-        rows = _dumps(block.tolist())[2:-2].split("],[")
-        yield "".join(f"{r},{p},{h}\n" for r, p, h in zip(rows, phase[sl], hole[sl],
-                                                           strict=True)).encode()
+def _pieces(source: Trajectory | Pieces) -> Pieces:
+    """A Trajectory as one piece, or the pieces a PlanTrajectory streams."""
+    if isinstance(source, Trajectory):
+        return lambda: iter((source,))
+    return source
+
+
+def _first(pieces: Pieces) -> Trajectory:
+    return next(iter(pieces()))
+
+
+def iter_json(source: Trajectory | Pieces) -> Iterator[bytes]:
+    """Columnar JSON: one pass over the pieces per column (the memory is one piece's)."""
+    pieces = _pieces(source)
+    head = _first(pieces)
+    yield (f'{{"joint_names":{_dumps(list(head.joint_names))},'
+           f'"rate_hz":{_dumps(float(head.rate_hz))},').encode()
+    columns = [("t", "t")] + [(n, n) for n in CHANNELS] + [("phase", "phase"),
+                                                          ("hole", "hole")]
+    for k, (key, attr) in enumerate(columns):
+        yield (("," if k else "") + f'"{key}":[').encode()
+        first = True
+        for piece in pieces():
+            values = np.asarray(getattr(piece, attr))
+            if not len(values):
+                continue
+            body = _dumps(values.tolist())[1:-1]
+            yield (("" if first else ",") + body).encode()
+            first = False
+        yield b"]"
+    yield b"}"
+
+
+def iter_csv(source: Trajectory | Pieces) -> Iterator[bytes]:
+    pieces = _pieces(source)
+    header_done = False
+    for traj in pieces():
+        if not header_done:
+            yield (",".join(csv_header(len(traj.joint_names))) + "\n").encode()
+            header_done = True
+        phase, hole = np.asarray(traj.phase).tolist(), np.asarray(traj.hole).tolist()
+        for sl in _chunks(len(traj)):
+            block = np.column_stack([traj.t[sl]] + [getattr(traj, c)[sl] for c in CHANNELS])
+            rows = _dumps(block.tolist())[2:-2].split("],[")
+            yield "".join(f"{r},{p},{h}\n" for r, p, h in zip(rows, phase[sl], hole[sl],
+                                                               strict=True)).encode()
 
 
 def _time_from_start(t: np.ndarray) -> list[dict]:
@@ -89,24 +118,34 @@ def _time_from_start(t: np.ndarray) -> list[dict]:
     return [{"sec": int(s), "nanosec": int(n)} for s, n in zip(ns // NS, ns % NS, strict=True)]
 
 
-def iter_joint_trajectory(traj: Trajectory) -> Iterator[bytes]:
-    yield f'{{"joint_names":{_dumps(list(traj.joint_names))},"points":['.encode()
-    for k, sl in enumerate(_chunks(len(traj))):
-        points = [{"positions": p, "velocities": v, "accelerations": a, "effort": e,
-                   "time_from_start": tfs}
-                  for p, v, a, e, tfs in zip(traj.q[sl].tolist(), traj.qd[sl].tolist(),
-                                             traj.qdd[sl].tolist(), traj.tau_rigid[sl].tolist(),
-                                             _time_from_start(traj.t[sl]), strict=True)]
-        yield (("," if k else "") + _dumps(points)[1:-1]).encode()
+def iter_joint_trajectory(source: Trajectory | Pieces) -> Iterator[bytes]:
+    pieces = _pieces(source)
+    k, started = 0, False
+    for traj in pieces():
+        if not started:
+            yield f'{{"joint_names":{_dumps(list(traj.joint_names))},"points":['.encode()
+            started = True
+        for sl in _chunks(len(traj)):
+            points = [{"positions": p, "velocities": v, "accelerations": a, "effort": e,
+                       "time_from_start": tfs}
+                      for p, v, a, e, tfs in zip(traj.q[sl].tolist(), traj.qd[sl].tolist(),
+                                                 traj.qdd[sl].tolist(),
+                                                 traj.tau_rigid[sl].tolist(),
+                                                 _time_from_start(traj.t[sl]), strict=True)]
+            if points:
+                yield (("," if k else "") + _dumps(points)[1:-1]).encode()
+                k += 1
     yield b"]}"
 
 
 WRITERS = {"json": iter_json, "csv": iter_csv, "joint_trajectory": iter_joint_trajectory}
 
 
-def iter_format(traj: Trajectory, fmt: str) -> Iterator[bytes]:
-    """The download of `traj` in format `fmt` (one of FORMATS), in chunks."""
-    return WRITERS[fmt](traj)
+def iter_format(source: Trajectory | Pieces, fmt: str) -> Iterator[bytes]:
+    """The download of `source` (a Trajectory, or a callable giving a fresh iterator over
+    its pieces, e.g. `lambda: plan_trajectory.iter_sample(rate)`) in format `fmt`, in
+    chunks."""
+    return WRITERS[fmt](source)
 
 
 def write(traj: Trajectory, fmt: str) -> bytes:

@@ -16,6 +16,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi_offline import FastAPIOffline
 from starlette.middleware.gzip import GZipMiddleware
 
 from app.config import Settings
@@ -58,7 +59,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        store = Store(settings.resolved_database_url())
+        store = Store(settings.resolved_database_url(), settings.min_free_bytes)
         store.fail_stale(error_body(InterruptedPlanError.code,
                                     "the server stopped while the plan ran")["error"])
         robot_ = paper_robot()
@@ -84,7 +85,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             planner_plan.shutdown_pool()
             store.close()
 
-    app = FastAPI(
+    app = FastAPIOffline(  # /docs and /redoc with the assets the package ships: no CDN
         title="rivetplan",
         version=API_VERSION,
         summary="Vibration-aware trajectory planning for robotic percussive riveting",

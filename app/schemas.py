@@ -14,12 +14,13 @@ import math
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, RootModel
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, RootModel
 
 from dynamics.impact import Gun as CoreGun
 from dynamics.kinematics import BRANCHES
 from dynamics.robot import Limits as CoreLimits
 from dynamics.robot import RobotModel
+from planner.budget import Budget
 from planner.pattern import HolePattern as CoreHolePattern
 from planner.pattern import pattern_from_dict
 from planner.request import ORDERINGS, TIMINGS
@@ -29,6 +30,41 @@ from planner.suitability import CLASSES, HoleVerdict
 from planner.trajectory import PHASES
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+# Bounds of the request's numbers (422 with the bound named): physical ranges far wider than
+# any cell's, narrow enough that no value overflows a solver. What scales the work beyond
+# them (tiny limits, many blows at a low rate) is the budget's (planner.budget, 413).
+MAX_COORD_M = 100.0  # positions, translations [m]
+MAX_ANGLE_RAD = 100.0  # rpy, start_q [rad]
+LIMIT_MAX = {"velocity": 1e3, "acceleration": 1e5, "jerk": 1e7, "torque": 1e6}
+GUN_BOUNDS = {"force_n": (0.0, 1e6), "frequency_hz": (0.5, 1000.0), "blows": (1, 10_000),
+              "pulse_width_s": (1e-6, 1.0)}
+MAX_ID_CHARS = 200
+
+
+def _scalar_values(value: str) -> str:
+    """Refuse strings that are not Unicode scalar values (lone surrogates, which JSON's
+    backslash-u escapes can spell but UTF-8 cannot store)."""
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        raise ValueError(f"must be valid Unicode (no lone surrogate; {exc.reason} at "
+                         f"character {exc.start})") from None
+    return value
+
+
+Text = Annotated[str, AfterValidator(_scalar_values)]
+Coord = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]
+Angle = Annotated[float, Field(ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)]
+CoordVec = Annotated[list[Coord], Field(min_length=3, max_length=3)]
+AngleVec = Annotated[list[Angle], Field(min_length=3, max_length=3)]
+UnitVec = Annotated[list[Annotated[float, Field(ge=-2.0, le=2.0)]],
+                    Field(min_length=3, max_length=3)]
+
+
+def _limit_vec(name: str):
+    return Annotated[list[Annotated[float, Field(gt=0.0, le=LIMIT_MAX[name])]],
+                     Field(min_length=3, max_length=3)]
 Mat3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
 Branch = Literal[BRANCHES]  # type: ignore[valid-type]
 HoleClass = Literal[CLASSES]  # type: ignore[valid-type]
@@ -55,26 +91,33 @@ class Gun(_In):
     """The rivet gun (SI). `direction`: unit push direction in the base frame; null: the
     hole's normal where it has one, else (1, 0, 0)."""
 
-    force_n: float = Field(_GUN.force_n, description="peak force of each blow [N]")
-    direction: Vec3 | None = Field(None, description="unit push direction, base frame")
-    frequency_hz: float = Field(_GUN.frequency_hz, description="blow rate [Hz]")
-    blows: int = Field(_GUN.blows, description="blows per rivet")
-    pulse_width_s: float = Field(_GUN.pulse_width_s, description="half-sine width [s]")
-    damping_ratio: float = Field(_GUN.damping_ratio, description="modal damping ratio")
+    force_n: float = Field(_GUN.force_n, gt=GUN_BOUNDS["force_n"][0],
+                           le=GUN_BOUNDS["force_n"][1], description="peak force of each blow [N]")
+    direction: UnitVec | None = Field(None, description="unit push direction, base frame")
+    frequency_hz: float = Field(_GUN.frequency_hz, ge=GUN_BOUNDS["frequency_hz"][0],
+                                le=GUN_BOUNDS["frequency_hz"][1], description="blow rate [Hz]")
+    blows: int = Field(_GUN.blows, ge=GUN_BOUNDS["blows"][0], le=GUN_BOUNDS["blows"][1],
+                       description="blows per rivet (blows x samples per blow: "
+                                   "RIVETPLAN_MAX_SAMPLES_PER_RIVET)")
+    pulse_width_s: float = Field(_GUN.pulse_width_s, ge=GUN_BOUNDS["pulse_width_s"][0],
+                                 le=GUN_BOUNDS["pulse_width_s"][1],
+                                 description="half-sine width [s]")
+    damping_ratio: float = Field(_GUN.damping_ratio, ge=0.0, lt=1.0,
+                                 description="modal damping ratio")
 
 
 class Hole(_In):
-    id: str = Field(description="unique within the pattern")
-    position: Vec3 = Field(description="panel frame [m]")
-    normal: Vec3 | None = Field(None, description="unit push direction into the panel, "
+    id: Text = Field(max_length=MAX_ID_CHARS, description="unique within the pattern")
+    position: CoordVec = Field(description="panel frame [m]")
+    normal: UnitVec | None = Field(None, description="unit push direction into the panel, "
                                                   "panel frame; null: none")
 
 
 class PanelFrame(_In):
     """Pose of the panel frame in the robot base frame; R = Rz(yaw) Ry(pitch) Rx(roll)."""
 
-    translation: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="[m]")
-    rpy: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="roll, pitch, yaw "
+    translation: CoordVec = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="[m]")
+    rpy: AngleVec = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="roll, pitch, yaw "
                                                                            "[rad]")
 
 
@@ -87,27 +130,27 @@ class HolePattern(_In):
 class Limits(_In):
     """Per-joint limits, j1..j3; each null one is the robot's."""
 
-    velocity: Vec3 | None = Field(None, description="[rad/s]")
-    acceleration: Vec3 | None = Field(None, description="[rad/s^2]")
-    jerk: Vec3 | None = Field(None, description="[rad/s^3]")
-    torque: Vec3 | None = Field(None, description="rigid-body torque [N m]")
+    velocity: _limit_vec("velocity") | None = Field(None, description="[rad/s]")
+    acceleration: _limit_vec("acceleration") | None = Field(None, description="[rad/s^2]")
+    jerk: _limit_vec("jerk") | None = Field(None, description="[rad/s^3]")
+    torque: _limit_vec("torque") | None = Field(None, description="rigid-body torque [N m]")
 
 
 class PlanOptions(_In):
     ordering: Literal[ORDERINGS] = _OPTIONS.ordering  # type: ignore[valid-type]
     timing: Literal[TIMINGS] = _OPTIONS.timing  # type: ignore[valid-type]
-    vibration_weight: float = Field(_OPTIONS.vibration_weight,
+    vibration_weight: float = Field(_OPTIONS.vibration_weight, ge=0.0, le=1e6,
                                     description="weight of the residual vibration in the OCP")
-    max_tip_deflection_m: float = Field(_OPTIONS.max_tip_deflection_m,
+    max_tip_deflection_m: float = Field(_OPTIONS.max_tip_deflection_m, gt=0.0, le=1.0,
                                         description="holes above it are unsuitable [m]")
     reject_unsuitable: bool = _OPTIONS.reject_unsuitable
-    time_limit_s: float = Field(_OPTIONS.time_limit_s,
+    time_limit_s: float = Field(_OPTIONS.time_limit_s, gt=0.0, le=86_400.0,
                                 description="[s]; capped to RIVETPLAN_TIME_LIMIT_S")
     wait: bool = Field(_OPTIONS.wait, description="false: answer 202 at once, plan in the "
                                                   "background")
     return_to_start: bool = Field(_OPTIONS.return_to_start,
                                   description="end the plan back at start_q")
-    settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m,
+    settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m, ge=1e-9, le=1.0,
                                       description="residual tip amplitude at which the gun "
                                                   "fires [m]")
     cancel_ringing: bool = Field(_OPTIONS.cancel_ringing,
@@ -118,7 +161,7 @@ class PlanOptions(_In):
 
 class PlanRequest(HolePattern):
     limits: Limits = Field(default_factory=Limits)
-    start_q: Vec3 | None = Field(None, description="[rad]; null: the robot's home")
+    start_q: AngleVec | None = Field(None, description="[rad]; null: the robot's home")
     options: PlanOptions = Field(default_factory=PlanOptions)
 
 
@@ -344,7 +387,8 @@ def to_core_pattern(model: HolePattern, max_holes: int) -> CoreHolePattern:
 
 
 def to_core_plan_request(model: PlanRequest, robot: RobotModel, max_holes: int,
-                         max_time_limit_s: float) -> CorePlanRequest:
+                         max_time_limit_s: float, budget: Budget | None = None
+                         ) -> CorePlanRequest:
     """The core's plan request; limits and start pose default to the robot's, the time limit
     is capped to the service's."""
     pattern = to_core_pattern(model, max_holes)
@@ -354,7 +398,7 @@ def to_core_plan_request(model: PlanRequest, robot: RobotModel, max_holes: int,
     options = model.options.model_dump()
     options["time_limit_s"] = min(options["time_limit_s"], max_time_limit_s)
     return CorePlanRequest.for_robot(robot, pattern, limits, model.start_q,
-                                     CorePlanOptions(**options))
+                                     CorePlanOptions(**options), budget)
 
 
 def robot_to_dict(robot: RobotModel) -> dict:

@@ -19,6 +19,11 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import shutil
+import socket
+import threading
+import time
 import zlib
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -38,12 +43,16 @@ from sqlalchemy import (
     create_engine,
     event,
     exc,
+    inspect,
     select,
+    text,
     update,
 )
 from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, deferred, mapped_column, sessionmaker
 
+from app.errors import StoreFullError, StoreUnavailableError
+from dynamics.errors import InvalidParameterError
 from dynamics.impact import Gun
 from dynamics.response import TargetModes
 from dynamics.robot import Limits, RobotModel
@@ -76,6 +85,51 @@ class PlanRow(Base):
     result: Mapped[dict | None] = deferred(mapped_column(JSON, nullable=True))
     error: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     trajectory: Mapped[bytes | None] = deferred(mapped_column(LargeBinary, nullable=True))
+    owner: Mapped[str | None] = mapped_column(String(96), nullable=True)  # who runs it
+
+
+def _start_ticks(pid: int) -> str | None:
+    """A process's start time in clock ticks since boot (/proc), or None: with the pid it
+    names one process, even after its pid is reused."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[1].split()[19].decode()
+    except (OSError, IndexError):
+        return None
+
+
+OWNER = f"{socket.gethostname()}:{os.getpid()}:{_start_ticks(os.getpid())}"
+
+
+def owner_alive(owner: str | None) -> bool | None:
+    """True / False for an owner on this host (its process runs / is gone); None for one on
+    another host (not knowable here)."""
+    if not owner:
+        return False  # written before owners were recorded: a process of an older version
+    host, _, rest = owner.partition(":")
+    if host != socket.gethostname():
+        return None
+    pid_s, _, ticks = rest.partition(":")
+    try:
+        pid = int(pid_s)
+    except ValueError:
+        return False
+    return _start_ticks(pid) == ticks if ticks != "None" else os.path.exists(f"/proc/{pid}")
+
+
+def check_storable(doc: Any, what: str) -> None:
+    """Refuse (422) a document that would not read back: strict JSON, valid UTF-8."""
+    try:
+        json.dumps(doc, allow_nan=False, ensure_ascii=False, default=_no_default).encode()
+    except (ValueError, TypeError, UnicodeEncodeError) as e:
+        raise InvalidParameterError(f"the plan's {what} cannot be stored: {e}",
+                                    [{"field": what, "error": str(e)[:200]}]) from None
+
+
+def _no_default(value):
+    if isinstance(value, datetime):
+        return value.isoformat()
+    raise TypeError(f"not JSON: {type(value).__name__}")
 
 
 @dataclass(frozen=True)
@@ -120,21 +174,100 @@ def make_engine(url: str) -> Engine:
     return create_engine(url, pool_pre_ping=True)
 
 
-class Store:
-    """Plans in a SQL database; every method is one transaction."""
+FULL_MARKERS = ("disk is full", "database or disk is full", "no space left", "disk full")
+READ_ONLY_MARKERS = ("readonly", "read-only", "read only")
 
-    def __init__(self, url: str) -> None:
+
+def store_error(e: Exception, doing: str) -> StoreUnavailableError:
+    """The typed error of a failed store operation: 507 on a full disk, else 503."""
+    text_ = str(getattr(e, "orig", None) or e)
+    low = text_.lower()
+    if any(m in low for m in FULL_MARKERS):
+        return StoreFullError(f"the plan store's disk is full while {doing}: {text_[:200]}",
+                              [{"resource": "store", "operation": doing}])
+    why = "read-only" if any(m in low for m in READ_ONLY_MARKERS) else "failing"
+    return StoreUnavailableError(f"the plan store is {why} while {doing}: {text_[:200]}",
+                                 [{"resource": "store", "operation": doing}])
+
+
+class Store:
+    """Plans in a SQL database; every method is one transaction. A failed write raises
+    StoreFullError (507) or StoreUnavailableError (503), and `problem()` reports it (and a
+    store that cannot be written) until a write succeeds again."""
+
+    def __init__(self, url: str, min_free_bytes: int = 0) -> None:
         self.engine = make_engine(url)
         try:
             Base.metadata.create_all(self.engine)
         except (exc.OperationalError, exc.ProgrammingError):  # another worker made it first
             Base.metadata.create_all(self.engine)
+        self._add_owner_column()
         self._session = sessionmaker(self.engine, expire_on_commit=False)
+        self.min_free_bytes = min_free_bytes
+        parsed = make_url(url)
+        self._file = (Path(parsed.database) if parsed.get_backend_name() == "sqlite"
+                      and parsed.database and parsed.database != ":memory:" else None)
+        self._last_error: StoreUnavailableError | None = None
+        self._checked: tuple[float, StoreUnavailableError | None] = (-1e9, None)
+        self._lock = threading.Lock()
+
+    def _add_owner_column(self) -> None:
+        """Stores made before plans recorded their owner get the column."""
+        if "owner" in {c["name"] for c in inspect(self.engine).get_columns("plans")}:
+            return
+        try:
+            with self.engine.begin() as conn:
+                conn.execute(text("ALTER TABLE plans ADD COLUMN owner VARCHAR(96)"))
+        except (exc.OperationalError, exc.ProgrammingError):  # another worker added it
+            pass
 
     @contextmanager
-    def _tx(self) -> Iterator[Session]:
-        with self._session.begin() as session:
-            yield session
+    def _tx(self, doing: str = "reading") -> Iterator[Session]:
+        try:
+            with self._session.begin() as session:
+                yield session
+        except (exc.OperationalError, exc.DatabaseError, OSError) as e:
+            err = store_error(e, doing)
+            if doing != "reading":
+                self._last_error = err
+            raise err from e
+        if doing != "reading":
+            self._last_error = None
+
+    def problem(self, max_age_s: float = 1.0) -> StoreUnavailableError | None:
+        """Why the store cannot take a plan now (None: it can): its last write failed, its
+        file or directory is not writable, or its disk has less than `min_free_bytes` free.
+        Cheap (no write, no lock on the database); the file checks are cached `max_age_s`."""
+        if self._last_error is not None:
+            return self._last_error
+        now = time.monotonic()
+        with self._lock:
+            if now - self._checked[0] < max_age_s:
+                return self._checked[1]
+            found = self._check_file()
+            self._checked = (now, found)
+        return found
+
+    def _check_file(self) -> StoreUnavailableError | None:
+        if self._file is None:
+            return None
+        folder = self._file.parent
+        for path in (self._file, folder):
+            if path.exists() and not os.access(path, os.W_OK):
+                return StoreUnavailableError(f"the plan store {path} is not writable",
+                                             [{"resource": "store", "path": str(path)}])
+        try:
+            free = shutil.disk_usage(folder).free
+        except OSError as e:
+            return StoreUnavailableError(f"the plan store's folder {folder}: {e}",
+                                         [{"resource": "store", "path": str(folder)}])
+        if free < self.min_free_bytes:
+            return StoreFullError(
+                f"the plan store's disk has {free} bytes free, below {self.min_free_bytes} "
+                "(RIVETPLAN_MIN_FREE_BYTES)", [{"resource": "store", "path": str(folder),
+                                                "free_bytes": free,
+                                                "min_free_bytes": self.min_free_bytes}])
+        return None
 
     def close(self) -> None:
         self.engine.dispose()
@@ -143,46 +276,51 @@ class Store:
     def add_running(self, plan_id: str, created: datetime, request: dict, n_holes: int,
                     time_limit_s: float) -> None:
         """A background plan that has just been accepted."""
-        with self._tx() as s:
+        check_storable(request, "request")
+        with self._tx("storing a new plan") as s:
             s.add(PlanRow(id=plan_id, created=created, updated=_now(), status="running",
                           progress=0.0, n_holes=n_holes, time_limit_s=time_limit_s,
-                          request=request))
+                          request=request, owner=OWNER))
 
     def add_done(self, plan_id: str, created: datetime, request: dict, n_holes: int,
                  time_limit_s: float, result: dict, trajectory: bytes) -> None:
         """A finished synchronous plan, in one transaction."""
-        with self._tx() as s:
+        check_storable(request, "request")
+        check_storable(result, "result")
+        with self._tx("storing a computed plan") as s:
             s.add(PlanRow(id=plan_id, created=created, updated=_now(), status="done",
                           progress=1.0, n_holes=n_holes, time_limit_s=time_limit_s,
                           request=request, summary=result["summary"], result=result,
                           trajectory=trajectory))
 
     def set_progress(self, plan_id: str, progress: float) -> None:
-        with self._tx() as s:
+        with self._tx("recording progress") as s:
             s.execute(update(PlanRow).where(PlanRow.id == plan_id, PlanRow.status == "running")
                       .values(progress=float(progress), updated=_now()))
 
     def finish(self, plan_id: str, result: dict, trajectory: bytes) -> None:
         """A background plan done: status, result and trajectory in one transaction."""
-        with self._tx() as s:
+        check_storable(result, "result")
+        with self._tx("storing a computed plan") as s:
             s.execute(update(PlanRow).where(PlanRow.id == plan_id).values(
                 status="done", progress=1.0, updated=_now(), summary=result["summary"],
                 result=result, trajectory=trajectory))
 
     def fail(self, plan_id: str, error: dict) -> None:
-        with self._tx() as s:
+        with self._tx("recording a failure") as s:
             s.execute(update(PlanRow).where(PlanRow.id == plan_id, PlanRow.status == "running")
                       .values(status="failed", updated=_now(), error=error))
 
     def fail_stale(self, error: dict, now: datetime | None = None) -> int:
-        """Fail running plans past their time limit plus STALE_GRACE_S (their worker is gone);
-        the number failed."""
+        """Fail running plans whose process is gone: at once when it ran on this host (or
+        recorded no owner), else past their time limit plus STALE_GRACE_S; the number failed."""
         now = now or _now()
-        with self._tx() as s:
-            rows = s.execute(select(PlanRow.id, PlanRow.created, PlanRow.time_limit_s)
-                             .where(PlanRow.status == "running")).all()
-            stale = [r.id for r in rows if _aware(r.created) + timedelta(
-                seconds=r.time_limit_s + STALE_GRACE_S) < now]
+        with self._tx("failing interrupted plans") as s:
+            rows = s.execute(select(PlanRow.id, PlanRow.created, PlanRow.time_limit_s,
+                                    PlanRow.owner).where(PlanRow.status == "running")).all()
+            stale = [r.id for r in rows if r.owner != OWNER and (
+                owner_alive(r.owner) is False or _aware(r.created) + timedelta(
+                    seconds=r.time_limit_s + STALE_GRACE_S) < now)]
             if stale:
                 s.execute(update(PlanRow).where(PlanRow.id.in_(stale),
                                                 PlanRow.status == "running")

@@ -11,9 +11,11 @@ import math
 
 import numpy as np
 
+from dynamics.errors import TooLargeError
 from dynamics.impact import Gun
 
 SAMPLES_PER_PERIOD = 16  # coarse grid against the highest mode, before Newton refinement
+MAX_TRAIN_SAMPLES = 5_000_000  # one pose's coarse grid at most (blows x samples per blow)
 
 
 def free_vibration(x0, v0, omega, sigma, omega_d, tau):
@@ -122,6 +124,13 @@ class BlowTrain:
     def sampled(self, samples_per_blow: int) -> tuple[np.ndarray, np.ndarray]:
         """eta on the uniform grid t_j = j T / K over [0, N T]: (t shape (S,), eta (n, p, S))."""
         gun, kk = self.gun, samples_per_blow
+        if gun.blows * kk > MAX_TRAIN_SAMPLES:
+            raise TooLargeError(
+                f"the blow train's coarse grid would hold {gun.blows * kk} samples per pose "
+                f"(blows {gun.blows} x {kk} per blow), above {MAX_TRAIN_SAMPLES}",
+                [{"estimate": "samples_per_rivet", "value": gun.blows * kk,
+                  "limit": MAX_TRAIN_SAMPLES, "blows": gun.blows,
+                  "frequency_hz": gun.frequency_hz}])
         tau = np.arange(kk) * (gun.period_s / kk)
         om, sig, od = (a[:, :, None] for a in (self.omega, self.sigma, self.omega_d))
         decay = np.exp(-sig * tau)

@@ -55,3 +55,10 @@ class MapFileError(RivetplanError):
     """A vibration-map file is missing, truncated, corrupt, or built for other inputs."""
 
     code = "map_file_error"
+
+
+class TooLargeError(RivetplanError):
+    """A request whose estimated work (holes, samples, duration) is above a configured limit;
+    details name the estimate and the limit."""
+
+    code = "too_large"

@@ -26,9 +26,28 @@ NEWTON_STEPS = (
     3  # from the parabola's vertex; 2 leave 32 of 186,624 peaks of the 10-deg map 1e-7 low
 )
 TINY = 1e-9  # a quantity below TINY x the largest joint peak of its load case is refined once
+BLOCK_SAMPLES = 2_000_000  # poses x coarse samples per block: about 100 MB of float32 work
 
 
 def train_peaks(omega: np.ndarray, outputs: np.ndarray, gun: Gun) -> np.ndarray:
+    """Peak |delta_j| (3) and |tip| (1) of n poses under r load cases each, in blocks of
+    poses small enough that a block's coarse grid holds at most BLOCK_SAMPLES samples per load
+    case (the memory does not grow with the blow count times the pose count).
+
+    omega : ndarray, shape (n, p), [rad/s]; outputs : ndarray, shape (n, r, 6, p)
+    -> ndarray, shape (n, r, 4) (see `_train_peaks`)
+    """
+    omega = np.asarray(omega, dtype=float)
+    n = omega.shape[0]
+    per_pose = gun.blows * samples_per_blow(gun, float(omega.max())) + 1 if n else 1
+    block = max(1, BLOCK_SAMPLES // per_pose)
+    if n <= block:
+        return _train_peaks(omega, outputs, gun)
+    return np.concatenate([_train_peaks(omega[i:i + block], outputs[i:i + block], gun)
+                           for i in range(0, n, block)])
+
+
+def _train_peaks(omega: np.ndarray, outputs: np.ndarray, gun: Gun) -> np.ndarray:
     """Peak |delta_j| (3) and |tip| (1) of n poses under r load cases each.
 
     omega : ndarray, shape (n, p), [rad/s] -- modal frequencies

@@ -7,6 +7,7 @@ from dynamics.errors import (
     InvalidParameterError,
     LimitViolation,
     RivetplanError,
+    TooLargeError,
     UnreachableError,
 )
 
@@ -26,12 +27,6 @@ class PatternError(InvalidParameterError):
     """A hole pattern is malformed; details name the hole (id or index) and the field."""
 
     code = "invalid_request"
-
-
-class TooLargeError(RivetplanError):
-    """More holes (or bytes) than the configured maximum."""
-
-    code = "too_large"
 
 
 class PlanTimeoutError(RivetplanError):

@@ -35,6 +35,8 @@ from dynamics.response import (
 )
 from dynamics.rigid_body import gravity, inverse_dynamics
 from dynamics.robot import RobotModel
+from planner import budget as work
+from planner import workers
 from planner.errors import InfeasibleMotionError, PlanTimeoutError, UnreachableError
 from planner.motion import plan_move
 from planner.motion.request import MoveOptions, MoveRequest
@@ -57,7 +59,8 @@ _POOL: ProcessPoolExecutor | None = None
 _POOL_LOCK = threading.Lock()  # a service may start the pool while a plan asks for it
 
 
-def _prepare_worker(robot: RobotModel | None) -> None:
+def _prepare_worker(robot: RobotModel | None, shared=None) -> None:
+    workers.init_worker(shared)  # dies with its parent; sees cancelled plans
     if robot is not None:
         from planner.motion.ocp import OcpBackend  # noqa: PLC0415 -- in the worker only
 
@@ -83,7 +86,8 @@ def _new_pool(robot: RobotModel | None) -> ProcessPoolExecutor:
     if ctx.get_start_method() == "forkserver":
         ctx.set_forkserver_preload(["planner.plan"])
     _POOL = ProcessPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 8)),
-                                mp_context=ctx, initializer=_prepare_worker, initargs=(robot,))
+                                mp_context=ctx, initializer=_prepare_worker,
+                                initargs=(robot, workers.shared_generation(ctx)))
     return _POOL
 
 
@@ -108,17 +112,30 @@ def _meet(barrier) -> None:
         barrier.wait(timeout=600)
 
 
-def shutdown_pool() -> None:
-    """Stop the worker processes of large plans (a later plan starts them again)."""
+def shutdown_pool(kill: bool = False) -> None:
+    """Stop the worker processes of large plans (a later plan starts them again); `kill`
+    ends them at once instead of letting running legs finish."""
     global _POOL
     with _POOL_LOCK:
         pool, _POOL = _POOL, None
-    if pool is not None:
-        pool.shutdown(wait=True, cancel_futures=True)
+    if pool is None:
+        return
+    if kill:
+        for proc in list((pool._processes or {}).values()):
+            proc.kill()
+    pool.shutdown(wait=not kill, cancel_futures=True)
 
 
-def _plan_legs(requests: list[MoveRequest], backend: str) -> list:
-    return [plan_move(r, backend=backend) for r in requests]
+def _plan_legs(requests: list[MoveRequest], backend: str, gen: int = 0) -> list | None:
+    moves = []
+    for r in requests:
+        if gen and workers.cancelled(gen):
+            return None  # the plan was cancelled: free the worker
+        moves.append(plan_move(r, backend=backend))
+    return moves
+
+
+CANCEL_WAIT_S = 0.5  # a cancelled plan's running legs get this long before the pool is ended
 
 
 def _moves(requests, backend, deadline, progress) -> list:
@@ -139,20 +156,37 @@ def _moves(requests, backend, deadline, progress) -> list:
     # round trip to a worker well under one)
     size = max(2, math.ceil(len(requests) / (16 * (pool._max_workers or 1))))
     chunks = [requests[i : i + size] for i in range(0, len(requests), size)]
-    futures = [pool.submit(_plan_legs, c, backend) for c in chunks]
-    for k, fut in enumerate(futures):
-        left = deadline - time.monotonic()
-        try:
-            moves.extend(fut.result(timeout=max(left, 0.0)))
-        except TimeoutError as exc:
-            for f in futures:
-                f.cancel()
-            raise PlanTimeoutError(
-                "the plan ran past its time limit while timing moves",
-                [{"stage": "moves", "legs_done": len(moves)}],
-            ) from exc
-        progress(0.2 + 0.7 * (k + 1) / len(futures))
+    gen = workers.next_generation()
+    futures = [pool.submit(_plan_legs, c, backend, gen) for c in chunks]
+    try:
+        for k, fut in enumerate(futures):
+            left = deadline - time.monotonic()
+            try:
+                moves.extend(fut.result(timeout=max(left, 0.0)))
+            except TimeoutError as exc:
+                raise PlanTimeoutError(
+                    "the plan ran past its time limit while timing moves",
+                    [{"stage": "moves", "legs_done": len(moves)}],
+                ) from exc
+            progress(0.2 + 0.7 * (k + 1) / len(futures))
+    except BaseException:
+        _cancel_legs(futures, gen)
+        raise
     return moves
+
+
+def _cancel_legs(futures, gen: int) -> None:
+    """Stop a failed or timed-out plan's legs: queued ones are dropped, running ones return
+    at their next leg; a leg still running CANCEL_WAIT_S later ends with its worker."""
+    workers.cancel(gen)
+    for f in futures:
+        f.cancel()
+    end = time.monotonic() + CANCEL_WAIT_S
+    while any(f.running() for f in futures) and time.monotonic() < end:
+        time.sleep(0.01)
+    if any(f.running() for f in futures):
+        logger.warning("ending the worker processes: a cancelled plan's move still runs")
+        shutdown_pool(kill=True)
 
 
 def _thresholds(request: PlanRequest) -> Thresholds:
@@ -186,6 +220,7 @@ def plan(
     pattern = request.pattern
     start_q = np.asarray(request.start_q, dtype=float)
     _check_start(robot, start_q)
+    work.check_pattern(len(pattern), pattern.gun, robot, request.budget)
     stages: dict[str, float] = {}
 
     t0 = time.perf_counter()
@@ -244,6 +279,8 @@ def plan(
         MoveRequest(robot, a, b, request.limits, move_opts, current_state=x0)
         for a, b, x0 in zip(path[:-1], path[1:], starts, strict=False)
     ]
+    work.check_moves([r.distance for r in requests], request.limits,
+                     len(seq) * gun.duration_s, request.budget)
     try:
         moves = _moves(requests, opts.timing, deadline, progress)
         targets = target_modes_batch(robot, np.array([m.request.target_q for m in moves]))
@@ -274,6 +311,7 @@ def plan(
     segments, holes = _timeline(seq, configs, moves, targets, chain, gun)
     traj = PlanTrajectory(robot=robot, segments=tuple(segments), zeta=gun.damping_ratio)
     stages["dwell"] = time.perf_counter() - t0
+    work.check_duration(traj.duration, request.budget, "the firing waits included")
 
     t0 = time.perf_counter()
     end_q = path[-1]

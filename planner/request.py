@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dynamics.robot import Limits, RobotModel
+from planner.budget import Budget
 from planner.errors import InvalidParameterError
 from planner.motion.request import DEFAULT_TOLERANCE_M, MoveOptions
 from planner.pattern import HolePattern
@@ -87,12 +88,14 @@ class PlanRequest:
     """A whole plan's inputs (API.md's PlanRequest), defaults filled in.
 
     pattern : HolePattern; limits : Limits; start_q : ndarray, shape (3,), [rad]
+    budget : Budget -- the most work the plan may take (planner.budget)
     """
 
     pattern: HolePattern
     limits: Limits
     start_q: np.ndarray
     options: PlanOptions = field(default_factory=PlanOptions)
+    budget: Budget = field(default_factory=Budget)
 
     def __post_init__(self):
         q = np.array(self.start_q, dtype=float)
@@ -111,6 +114,7 @@ class PlanRequest:
         limits: Limits | None = None,
         start_q=None,
         options: PlanOptions | None = None,
+        budget: Budget | None = None,
     ) -> PlanRequest:
         """A request with the robot's limits and home pose where none are given."""
         return PlanRequest(
@@ -118,4 +122,5 @@ class PlanRequest:
             limits=limits or robot.limits,
             start_q=robot.home if start_q is None else start_q,
             options=options or PlanOptions(),
+            budget=budget or Budget(),
         )

@@ -205,14 +205,17 @@ class PlanTrajectory:
         """Like `evaluate`, with left limits at breakpoints."""
         return self._evaluate(t, left=True)
 
-    def _riveting(self, t, edges, tau_imp):
+    def _riveting(self, t, edges, tau_imp, lo: int = 0):
         """The blow trains' share of every rivet sample, batched over the dwells.
 
+        t : the window's sample times; edges : (m + 1,) -- segment lo + i owns the samples
+        edges[i]:edges[i + 1] of the window
         -> (impact deflection (n, 3) [rad] at every sample (zero outside the blows), and per
         segment index the deflection and its rate when the dwell ends); fills tau_imp.
         """
         d_imp = np.zeros((t.size, 3))
-        dwells = [k for k, s in enumerate(self.segments) if isinstance(s, DwellSegment)]
+        hi = lo + len(edges) - 1
+        dwells = [k for k in range(lo, hi) if isinstance(self.segments[k], DwellSegment)]
         if not dwells:
             return d_imp, ({}, {})
         gun = self.segments[dwells[0]].gun
@@ -221,7 +224,7 @@ class PlanTrajectory:
         rows, idx, blow_t = [], [], []
         for i, k in enumerate(dwells):
             seg = self.segments[k]
-            sel = np.arange(edges[k], edges[k + 1])
+            sel = np.arange(edges[k - lo], edges[k - lo + 1])
             bt = t[sel] - seg.fire_s
             fire = bt >= 0
             rows.append(sel[fire])
@@ -236,25 +239,78 @@ class PlanTrajectory:
         return d_imp, ({k: ends[0][i] for i, k in enumerate(dwells)},
                        {k: ends[1][i] for i, k in enumerate(dwells)})
 
-    def sample(self, rate_hz: float = 250.0) -> Trajectory:
-        """Every channel at `rate_hz` (10 to 1000 Hz), from 0 to the end inclusive."""
+    def n_samples(self, rate_hz: float) -> int:
+        """How many rows `sample(rate_hz)` has (0 to the end inclusive)."""
         rate_hz = check_rate(rate_hz)
         total = self.duration
         n = int(math.floor(total * rate_hz + 1e-9)) + 1
-        t = np.arange(n) / rate_hz
-        if t[-1] < total - 1e-12:
+        return n + (1 if (n - 1) / rate_hz < total - 1e-12 else 0)
+
+    def _times(self, rate_hz: float, i0: int, i1: int) -> np.ndarray:
+        """Rows i0:i1 of the sample times: i / rate_hz, the last one the end itself."""
+        total = self.duration
+        n = int(math.floor(total * rate_hz + 1e-9)) + 1
+        t = np.arange(i0, min(i1, n)) / rate_hz
+        if i1 > n:  # the appended end sample
             t = np.append(t, total)
+        return t
+
+    def _first_row(self, t0: float, rate_hz: float, n_total: int) -> int:
+        """The first row whose time is >= t0 (np.searchsorted(t, t0, "left") without t)."""
+        i = max(0, int(math.ceil(t0 * rate_hz)))
+        while i > 0 and (i - 1) / rate_hz >= t0:
+            i -= 1
+        while i < n_total and self._times(rate_hz, i, i + 1)[0] < t0:
+            i += 1
+        return min(i, n_total)
+
+    def sample(self, rate_hz: float = 250.0) -> Trajectory:
+        """Every channel at `rate_hz` (10 to 1000 Hz), from 0 to the end inclusive."""
+        parts = list(self.iter_sample(rate_hz, max_rows=None))
+        if len(parts) == 1:
+            return parts[0]
+        return Trajectory(rate_hz=parts[0].rate_hz, joint_names=parts[0].joint_names,
+                          **{f: np.concatenate([getattr(p, f) for p in parts])
+                             for f in ("t", *Trajectory.CHANNELS, "phase", "hole")})
+
+    def iter_sample(self, rate_hz: float = 250.0, max_rows: int | None = 65536):
+        """`sample(rate_hz)` in consecutive pieces of whole segments, each of about
+        `max_rows` rows (at least one segment; None: one piece): the memory of a download
+        does not grow with the plan's length. The pieces joined are `sample(rate_hz)`."""
+        rate_hz = check_rate(rate_hz)
+        n_total = self.n_samples(rate_hz)
+        m = len(self.segments)
+        first = [0] + [self._first_row(s.t0, rate_hz, n_total) for s in self.segments[1:]]
+        bounds = np.array(first + [n_total])
+        state = (np.zeros(3), np.zeros(3))
+        lo = 0
+        while lo < m:
+            hi = lo + 1
+            if max_rows is None:
+                hi = m
+            else:
+                while hi < m and bounds[hi + 1] - bounds[lo] <= max_rows:
+                    hi += 1
+            piece, state = self._window(rate_hz, lo, hi, bounds, state)
+            yield piece
+            lo = hi
+        if m == 0:
+            yield self._window(rate_hz, 0, 0, np.array([0, n_total]), state)[0]
+
+    def _window(self, rate_hz, lo, hi, bounds, state):
+        """Rows bounds[lo]:bounds[hi] (segments lo:hi), starting from the carried joint
+        deflection `state`; -> (Trajectory piece, the state at the window's end)."""
+        t = self._times(rate_hz, int(bounds[lo]), int(bounds[hi]))
         q, qd, qdd = (np.zeros((t.size, 3)) for _ in range(3))
         tau_imp, defl = np.zeros((t.size, 3)), np.zeros((t.size, 3))
         phase = np.full(t.size, "move", dtype=object)
         hole = np.full(t.size, -1, dtype=int)
-        starts = np.array([s.t0 for s in self.segments])
-        edges = np.r_[0, np.searchsorted(t, starts[1:], side="left"), t.size]
-        d_imp, dwell_end = self._riveting(t, edges, tau_imp)
-        state_d = np.zeros(3)
-        state_dd = np.zeros(3)
-        for k, seg in enumerate(self.segments):
-            sel = np.arange(edges[k], edges[k + 1])
+        edges = bounds[lo:hi + 1] - bounds[lo]
+        d_imp, dwell_end = self._riveting(t, edges, tau_imp, lo)
+        state_d, state_dd = state
+        for k in range(lo, hi):
+            seg = self.segments[k]
+            sel = np.arange(edges[k - lo], edges[k - lo + 1])
             tt = t[sel] - seg.t0
             # carry the joints' deflection across the boundary into this segment's modes
             eta0, etad0 = _joint_to_modal(seg.target, state_d, state_dd)
@@ -278,7 +334,7 @@ class PlanTrajectory:
                 state_d = ex @ tm.shapes.T + dwell_end[0][k]
                 state_dd = ev @ tm.shapes.T + dwell_end[1][k]
         tau_rigid = inverse_dynamics(self.robot, q, qd, qdd)
-        return Trajectory(
+        piece = Trajectory(
             rate_hz=rate_hz,
             t=t,
             q=q,
@@ -292,6 +348,7 @@ class PlanTrajectory:
             phase=phase.astype(str),
             hole=hole,
         )
+        return piece, (state_d, state_dd)
 
 
 def dwell_target(robot: RobotModel, q) -> TargetModes:

@@ -10,6 +10,7 @@ from app.routes.deps import POST_ERRORS, State, error_responses, guard_post
 from app.schemas import PoseAnalysis, PoseRequest, to_core_gun
 from dynamics.errors import InvalidParameterError
 from dynamics.pose_analysis import analyse_pose
+from planner.budget import check_pattern
 
 router = APIRouter(tags=["analysis"])
 
@@ -28,6 +29,7 @@ def _non_finite(value, path: str) -> str | None:
 @router.post("/v1/analysis/pose", response_model=PoseAnalysis,
              responses=error_responses(*POST_ERRORS), dependencies=[Depends(guard_post)])
 def analyse(body: PoseRequest, state: State) -> dict:
+    check_pattern(1, to_core_gun(body.gun), state.robot, state.settings.budget())
     result = analyse_pose(state.robot, body.q, body.qd, body.qdd, to_core_gun(body.gun)).to_dict()
     where = _non_finite(result, "")
     if where is not None:

@@ -9,24 +9,26 @@ plans still use every core through the planner's own process pool; more server p
 A plan's time limit counts from when it was accepted, queueing included: the planner gets
 what is left of it, and the progress callback the planner calls between its stages refuses to
 go on past it (or once the server is stopping), which is how a plan is stopped from outside.
-A synchronous request waits at most until the deadline plus a short grace, then answers 503
-timeout whatever the plan thread is doing.
+A synchronous request awaits its plan (no thread is held while it waits: a hundred waiting
+requests leave every thread free for /healthz and the reads) at most until the deadline plus a
+short grace, then answers 503 timeout; the plan is told to stop (`abandoned`) and stops at its
+next check, within one move (planner.plan ends the worker processes of a move that runs on).
 """
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import threading
 import time
 import uuid
 from concurrent.futures import Future, ThreadPoolExecutor
-from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 
 from app.errors import InterruptedPlanError, error_body
 from app.formats import plan_result_to_dict
-from app.store import Store, encode_trajectory
+from app.store import Store, check_storable, encode_trajectory
 from dynamics.errors import RivetplanError
 from dynamics.robot import RobotModel
 from planner.errors import PlanTimeoutError
@@ -35,7 +37,7 @@ from planner.request import PlanRequest
 
 logger = logging.getLogger(__name__)
 
-SYNC_GRACE_S = 2.0  # a synchronous request waits this long past the deadline before 503
+SYNC_GRACE_S = 0.5  # a synchronous request waits this long past the deadline before 503
 PROGRESS_EVERY_S = 0.25  # the store's progress of a background plan is this fresh
 
 
@@ -71,21 +73,22 @@ class PlanRunner:
                    vmap=vmap, background=background,
                    deadline=time.monotonic() + request.options.time_limit_s)
 
-    def run_sync(self, job: Job) -> dict:
+    async def run_sync(self, job: Job) -> dict:
         """Plan, store, return the stored result; raises the core's typed errors (503 on
-        timeout)."""
+        timeout). Awaits the plan thread: the caller holds no thread while it waits."""
         future = self._pool.submit(self._compute, job)
+        wait_s = max(job.deadline - time.monotonic(), 0.0) + SYNC_GRACE_S
         try:
-            result, trajectory = future.result(
-                timeout=max(job.deadline - time.monotonic(), 0.0) + SYNC_GRACE_S)
-        except FutureTimeout:
-            job.abandoned.set()
+            result, trajectory = await asyncio.wait_for(asyncio.wrap_future(future), wait_s)
+        except (TimeoutError, asyncio.CancelledError):
+            job.abandoned.set()  # the plan stops at its next check
             future.cancel()
             raise PlanTimeoutError(
                 f"the plan ran past its time limit of {job.request.options.time_limit_s:g} s",
                 [{"time_limit_s": job.request.options.time_limit_s}]) from None
-        self.store.add_done(job.id, job.created, job.echo, len(job.request.pattern),
-                            job.request.options.time_limit_s, result, trajectory)
+        await asyncio.to_thread(self.store.add_done, job.id, job.created, job.echo,
+                                len(job.request.pattern), job.request.options.time_limit_s,
+                                result, trajectory)
         return result
 
     def start_background(self, job: Job) -> None:
@@ -124,9 +127,14 @@ class PlanRunner:
         if left <= 0:
             raise PlanTimeoutError("the plan waited in the queue past its time limit",
                                    [{"time_limit_s": job.request.options.time_limit_s}])
+        if job.abandoned.is_set():
+            raise PlanTimeoutError("the plan's request gave up waiting before it started",
+                                   [{"time_limit_s": job.request.options.time_limit_s}])
         request = replace(job.request, options=replace(job.request.options, time_limit_s=left))
         result = plan(request, self.robot, job.vmap, self._progress(job))
-        return plan_result_to_dict(result), encode_trajectory(result.trajectory, request.limits)
+        out = plan_result_to_dict(result)
+        check_storable(out, "result")  # nothing stored may fail to read back
+        return out, encode_trajectory(result.trajectory, request.limits)
 
     def _run_background(self, job: Job) -> None:
         with self._lock:
@@ -135,12 +143,23 @@ class PlanRunner:
             result, trajectory = self._compute(job)
         except RivetplanError as exc:
             logger.info("background plan %s failed: %s %s", job.id, exc.code, exc.message)
-            self.store.fail(job.id, _error_dict(exc))
+            self._fail(job.id, _error_dict(exc))
             return
         except Exception as exc:
             logger.exception("background plan %s failed unexpectedly", job.id)
-            self.store.fail(job.id, error_body("internal_error", "an unexpected error occurred: "
-                                                                 f"{type(exc).__name__}")["error"])
+            self._fail(job.id, error_body("internal_error", "an unexpected error occurred: "
+                                                            f"{type(exc).__name__}")["error"])
             return
-        self.store.finish(job.id, result, trajectory)
+        try:
+            self.store.finish(job.id, result, trajectory)
+        except RivetplanError as exc:  # disk full, read-only store: the plan fails, typed
+            logger.error("background plan %s computed but not stored: %s", job.id, exc.message)
+            self._fail(job.id, _error_dict(exc))
+            return
         logger.info("background plan %s done", job.id)
+
+    def _fail(self, plan_id: str, error: dict) -> None:
+        try:
+            self.store.fail(plan_id, error)
+        except RivetplanError as exc:  # the store is gone too: start-up marks it interrupted
+            logger.error("cannot record the failure of plan %s: %s", plan_id, exc.message)

@@ -9,9 +9,16 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Path, Query, Response
 from fastapi.responses import StreamingResponse
+from starlette.concurrency import iterate_in_threadpool, run_in_threadpool
 
 from app import plots
-from app.errors import InterruptedPlanError, NotFoundError, PlanNotDoneError, error_body
+from app.errors import (
+    BusyError,
+    InterruptedPlanError,
+    NotFoundError,
+    PlanNotDoneError,
+    error_body,
+)
 from app.formats import FORMATS, MEDIA_TYPES, SUFFIXES, iter_format, plan_request_to_dict
 from app.routes.deps import POST_ERRORS, ServiceState, State, error_responses, guard_post
 from app.schemas import (
@@ -23,6 +30,7 @@ from app.schemas import (
     to_core_plan_request,
 )
 from app.store import STALE_GRACE_S, PlanRecord, decode_trajectory
+from planner.budget import check_download, check_pattern
 from planner.trajectory import MAX_RATE_HZ, MIN_RATE_HZ, PlanTrajectory
 
 router = APIRouter(tags=["plans"])
@@ -31,6 +39,37 @@ PlanId = Annotated[str, Path(description="the plan's id (from POST /v1/plans)", 
 Format = Literal[FORMATS]  # type: ignore[valid-type]
 PlotKind = Literal[plots.PLAN_PLOT_KINDS]  # type: ignore[valid-type]
 PLOT_MAX_SAMPLES = 200_000  # plots sample a long plan more coarsely than 1 kHz
+MAX_OFFSET = 1_000_000_000  # GET /v1/plans?offset: far beyond any store, within SQL's integers
+PIECE_ROWS = 16_384  # a download samples this many rows at a time
+
+
+class DownloadSlots:
+    """At most `n` downloads stream at once; one more gets 429 busy at once."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.used = 0
+        self._lock = threading.Lock()
+
+    def take(self) -> None:
+        with self._lock:
+            if self.used >= self.n:
+                raise BusyError(f"{self.used} downloads are streaming, the most allowed "
+                                "(RIVETPLAN_MAX_DOWNLOADS); retry shortly",
+                                [{"downloads": self.used, "limit": self.n,
+                                  "setting": "RIVETPLAN_MAX_DOWNLOADS"}])
+            self.used += 1
+
+    def give(self) -> None:
+        with self._lock:
+            self.used -= 1
+
+
+_slots: dict[int, DownloadSlots] = {}
+
+
+def _download_slots(state: ServiceState) -> DownloadSlots:
+    return _slots.setdefault(id(state), DownloadSlots(state.settings.max_downloads))
 
 
 class _TrajectoryCache:
@@ -93,19 +132,28 @@ def _done(state: ServiceState, plan_id: str) -> PlanRecord:
                               "background; GET its Location for progress"},
                         **error_responses(*POST_ERRORS)},
              dependencies=[Depends(guard_post)])
-def create_plan(body: PlanRequest, response: Response, state: State) -> dict:
+async def create_plan(body: PlanRequest, response: Response, state: State) -> dict:
+    """Checks the request's budget before any work, then awaits the plan (no thread held)."""
     s = state.settings
-    request = to_core_plan_request(body, state.robot, s.max_holes, s.time_limit_s)
-    echo = plan_request_to_dict(request)
-    vmap = state.maps.get()
+
+    def accept():
+        request = to_core_plan_request(body, state.robot, s.max_holes, s.time_limit_s,
+                                       s.budget())
+        check_pattern(len(request.pattern), request.pattern.gun, state.robot, request.budget)
+        problem = state.store.problem()  # a plan the store cannot keep is not started
+        if problem is not None:
+            raise problem
+        return request, plan_request_to_dict(request), state.maps.get()
+
+    request, echo, vmap = await run_in_threadpool(accept)
     background = not request.options.wait or len(request.pattern) > s.background_above_holes
     job = state.runner.new_job(request, echo, vmap, background)
     if background:
-        state.runner.start_background(job)
+        await run_in_threadpool(state.runner.start_background, job)
         response.status_code = 202
         body_out = plan_body(job.id, job.created, "running", 0.0, echo, None, None)
     else:
-        result = state.runner.run_sync(job)
+        result = await state.runner.run_sync(job)
         body_out = plan_body(job.id, job.created, "done", 1.0, echo, result, None)
     response.headers["Location"] = f"/v1/plans/{job.id}"
     return body_out
@@ -114,7 +162,8 @@ def create_plan(body: PlanRequest, response: Response, state: State) -> dict:
 @router.get("/v1/plans", response_model=PlanList, responses=error_responses(422))
 def list_plans(state: State,
                limit: Annotated[int, Query(ge=1, le=1000, description="at most this many")] = 100,
-               offset: Annotated[int, Query(ge=0, description="skip this many (newest first)")]
+               offset: Annotated[int, Query(ge=0, le=MAX_OFFSET,
+                                            description="skip this many (newest first)")]
                = 0) -> dict:
     return {"plans": state.store.list(limit, offset)}
 
@@ -141,10 +190,25 @@ def download_trajectory(
     rate_hz: Annotated[float, Query(ge=MIN_RATE_HZ, le=MAX_RATE_HZ, allow_inf_nan=False,
                                     description="[Hz]")] = 250.0,
 ) -> StreamingResponse:
+    """Streams: the rows are sampled PIECE_ROWS at a time as they are sent (memory independent
+    of the plan's length); duration x rate_hz is bounded (413), and so is the number of
+    downloads streaming at once (429)."""
     record = _done(state, plan_id)
-    traj = _cache.get(state, record).sample(rate_hz)
+    plan_traj = _cache.get(state, record)
+    check_download(plan_traj.duration, rate_hz, state.settings.budget())
+    slots = _download_slots(state)
+    slots.take()
     name = f"plan-{record.id}-{rate_hz:g}hz.{SUFFIXES[format]}"
-    return StreamingResponse(iter_format(traj, format), media_type=MEDIA_TYPES[format],
+    chunks = iter_format(lambda: plan_traj.iter_sample(rate_hz, PIECE_ROWS), format)
+
+    async def body():
+        try:
+            async for chunk in iterate_in_threadpool(chunks):
+                yield chunk
+        finally:
+            slots.give()
+
+    return StreamingResponse(body(), media_type=MEDIA_TYPES[format],
                              headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
 

@@ -6,6 +6,7 @@ from fastapi import APIRouter, Depends
 
 from app.routes.deps import POST_ERRORS, State, error_responses, guard_post
 from app.schemas import HolePattern, Suitability, to_core_pattern, verdicts_to_dict
+from planner.budget import check_pattern
 from planner.suitability import assess_holes
 
 router = APIRouter(tags=["suitability"])
@@ -15,4 +16,5 @@ router = APIRouter(tags=["suitability"])
              responses=error_responses(*POST_ERRORS), dependencies=[Depends(guard_post)])
 def suitability(body: HolePattern, state: State) -> dict:
     pattern = to_core_pattern(body, state.settings.max_holes)
+    check_pattern(len(pattern), pattern.gun, state.robot, state.settings.budget())
     return verdicts_to_dict(assess_holes(state.robot, pattern, vmap=state.maps.get()))

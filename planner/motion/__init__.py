@@ -14,7 +14,9 @@ them into worker processes (solver caches are rebuilt per process).
 
 from __future__ import annotations
 
-from planner.motion.base import Backend
+import logging
+
+from planner.motion.base import Backend, infeasible
 from planner.motion.move import Move, Profile
 from planner.motion.ocp import OcpBackend
 from planner.motion.request import MoveOptions, MoveRequest
@@ -63,6 +65,23 @@ def get_backend(name: str) -> Backend:
 
 
 def plan_move(request: MoveRequest, backend: str | Backend = "ocp") -> Move:
-    """Time one rest-to-rest move with a backend (a name or a backend object)."""
+    """Time one rest-to-rest move with a backend (a name or a backend object).
+
+    A numerical failure inside a backend (ruckig's, toppra's, IPOPT's or numpy's own
+    exceptions: a singular matrix, an overflow, limits its solver cannot represent) becomes an
+    `InfeasibleMotionError` naming the backend, the exception and the limits.
+    """
+    from planner.errors import RivetplanError
+
     b = get_backend(backend) if isinstance(backend, str) else backend
-    return b.plan(request)
+    try:
+        return b.plan(request)
+    except RivetplanError:
+        raise
+    except Exception as exc:  # ruckig.RuckigError, casadi's RuntimeError, LinAlgError, ...
+        logging.getLogger(__name__).warning("%s failed numerically", getattr(b, "name", backend),
+                                            exc_info=True)
+        raise infeasible(request, getattr(b, "name", str(backend)),
+                         f"the solver failed under these limits ({type(exc).__name__}: "
+                         f"{str(exc)[:200] or 'no message'})",
+                         error=type(exc).__name__, limits=request.limits.to_dict()) from exc
