@@ -291,15 +291,28 @@ class PlanTrajectory:
             else:
                 while hi < m and bounds[hi + 1] - bounds[lo] <= max_rows:
                     hi += 1
-            piece, state = self._window(rate_hz, lo, hi, bounds, state)
-            yield piece
+            rows = int(bounds[hi] - bounds[lo])
+            if (max_rows is not None and hi == lo + 1 and rows > max_rows
+                    and isinstance(self.segments[lo], DwellSegment)):
+                # a long dwell in pieces: each from the state at the dwell's start
+                end = state
+                for r0 in range(int(bounds[lo]), int(bounds[hi]), max_rows):
+                    r1 = min(r0 + max_rows, int(bounds[hi]))
+                    piece, end = self._window(rate_hz, lo, hi, bounds, state, (r0, r1))
+                    yield piece
+                state = end
+            else:
+                piece, state = self._window(rate_hz, lo, hi, bounds, state)
+                yield piece
             lo = hi
-        if m == 0:
-            yield self._window(rate_hz, 0, 0, np.array([0, n_total]), state)[0]
 
-    def _window(self, rate_hz, lo, hi, bounds, state):
-        """Rows bounds[lo]:bounds[hi] (segments lo:hi), starting from the carried joint
-        deflection `state`; -> (Trajectory piece, the state at the window's end)."""
+    def _window(self, rate_hz, lo, hi, bounds, state, rows=None):
+        """Rows bounds[lo]:bounds[hi] (segments lo:hi), or rows[0]:rows[1] of the one segment
+        lo, starting from the carried joint deflection `state` at the segment's start;
+        -> (Trajectory piece, the state at the end of segment hi - 1)."""
+        if rows is not None:
+            bounds = np.array(bounds, copy=True)
+            bounds[lo], bounds[hi] = rows
         t = self._times(rate_hz, int(bounds[lo]), int(bounds[hi]))
         q, qd, qdd = (np.zeros((t.size, 3)) for _ in range(3))
         tau_imp, defl = np.zeros((t.size, 3)), np.zeros((t.size, 3))
