@@ -84,7 +84,7 @@ def _new_pool(robot: RobotModel | None) -> ProcessPoolExecutor:
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else None)
     if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(["planner.plan"])
+        ctx.set_forkserver_preload(["planner.forkserver_guard", "planner.plan"])
     _POOL = ProcessPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 8)),
                                 mp_context=ctx, initializer=_prepare_worker,
                                 initargs=(robot, workers.shared_generation(ctx)))
