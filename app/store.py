@@ -318,9 +318,10 @@ class Store:
         with self._tx("failing interrupted plans") as s:
             rows = s.execute(select(PlanRow.id, PlanRow.created, PlanRow.time_limit_s,
                                     PlanRow.owner).where(PlanRow.status == "running")).all()
-            stale = [r.id for r in rows if r.owner != OWNER and (
-                owner_alive(r.owner) is False or _aware(r.created) + timedelta(
-                    seconds=r.time_limit_s + STALE_GRACE_S) < now)]
+            stale = [r.id for r in rows
+                     if (r.owner != OWNER and owner_alive(r.owner) is False)
+                     or _aware(r.created) + timedelta(seconds=r.time_limit_s + STALE_GRACE_S)
+                     < now]
             if stale:
                 s.execute(update(PlanRow).where(PlanRow.id.in_(stale),
                                                 PlanRow.status == "running")
