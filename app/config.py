@@ -17,7 +17,7 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_WARM_POOL | true | start the workers of large plans (and their solvers) at start-up |
 | RIVETPLAN_MAX_BLOW_SAMPLES | 200000000 | holes x 4 branches x blows x samples per blow (413) |
 | RIVETPLAN_MAX_SAMPLES_PER_RIVET | 1000000 | blows x samples per blow of one pose (413 above) |
-| RIVETPLAN_MAX_PLAN_DURATION_S | 36000 | a plan's estimated duration, moves and dwells [s] (413) |
+| RIVETPLAN_MAX_PLAN_DURATION_S | 14400 | a plan's estimated duration, moves and dwells [s] (413) |
 | RIVETPLAN_MAX_MOVE_SAMPLES | 60000 | one move's validation samples at 1 ms: a 60 s move (413) |
 | RIVETPLAN_MAX_DOWNLOAD_SAMPLES | 10000000 | rows of one download, duration x rate_hz (413) |
 | RIVETPLAN_MAX_DOWNLOADS | 2 | trajectory downloads streaming at once; more get 429 busy |

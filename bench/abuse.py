@@ -44,6 +44,15 @@ def grid_holes(n: int) -> list[dict]:
             for i, (x, y) in enumerate(pts[k % len(pts)] for k in range(n))]
 
 
+def big_pattern(n: int = 5000) -> dict:
+    """n holes on a square grid over the same area (a 5000-hole panel: 71 x 71 at 4-7 mm)."""
+    side = int(np.ceil(np.sqrt(n)))
+    xs, ys = np.linspace(0.45, 0.75, side), np.linspace(-0.25, 0.25, side)
+    holes = [{"id": f"b{i}", "position": [float(x), float(y), 0.3]}
+             for i, (x, y) in enumerate((x, y) for x in xs for y in ys)][:n]
+    return {"holes": holes, "options": {"timing": "ruckig", "wait": False}}
+
+
 def small_plan(n: int = 3, timing: str = "ruckig") -> dict:
     return {"holes": grid_holes(n), "options": {"timing": timing, "time_limit_s": 10}}
 
@@ -184,7 +193,7 @@ class Case:
     path: str
     body: dict | str | None = None
     params: dict = field(default_factory=dict)
-    setup: str | None = None  # "long_plan": path gets {id} of a long plan made first
+    setup: str | None = None  # "long_plan" / "big_plan": path gets {id} of a plan made first
     stream_s: float = 0.0  # a download: read this long, then hang up
     expect: tuple[int, ...] = (413, 422)
 
@@ -244,6 +253,9 @@ def cases() -> list[Case]:
         Case("download 7400 s plan as json at 1000 Hz (10 s)", "GET",
              "/v1/plans/{id}/trajectory", params={"format": "json", "rate_hz": 1000},
              setup="long_plan", stream_s=10.0, expect=(200,)),
+        Case("5000-hole plan (legit): its csv at 250 Hz (60 s of it)", "GET",
+             "/v1/plans/{id}/trajectory", params={"format": "csv", "rate_hz": 250},
+             setup="big_plan", stream_s=60.0, expect=(200,)),
         Case("timeout: 120 holes OCP in 0.3 s", "POST", "/v1/plans",
              {**small_plan(120, "ocp"), "options": {"timing": "ocp", "time_limit_s": 0.3}},
              expect=(503,)),
@@ -258,6 +270,24 @@ def long_plan(client: httpx.Client) -> str:
     if r.status_code != 201:
         raise RuntimeError(f"the long plan failed: {r.status_code} {r.text[:300]}")
     return r.json()["id"]
+
+
+def big_plan(client: httpx.Client) -> str:
+    """The 5000-hole plan in the background (202), polled until done (at most 300 s)."""
+    r = client.post("/v1/plans", json=big_pattern(), timeout=120)
+    if r.status_code != 202:
+        raise RuntimeError(f"the big plan was not accepted: {r.status_code} {r.text[:300]}")
+    pid, end = r.json()["id"], time.monotonic() + 300
+    while time.monotonic() < end:
+        p = client.get(f"/v1/plans/{pid}", timeout=30).json()
+        if p["status"] != "running":
+            if p["status"] != "done":
+                raise RuntimeError(f"the big plan failed: {p['error']}")
+            print(f"  (the 5000-hole plan: cycle {p['summary']['cycle_time_s']:.0f} s, solved "
+                  f"in {p['summary']['solve_time_s']:.1f} s)", flush=True)
+            return pid
+        time.sleep(1.0)
+    raise RuntimeError("the big plan did not finish in 300 s")
 
 
 def next_small_plan_s(client: httpx.Client, limit_s: float = 30.0) -> float:
@@ -288,10 +318,10 @@ class Outcome:
 def run_case(server: ServerGroup, client: httpx.Client, case: Case,
              cache: dict) -> Outcome:
     path = case.path
-    if case.setup == "long_plan":
-        if "long" not in cache:
-            cache["long"] = long_plan(client)
-        path = path.format(id=cache["long"])
+    if case.setup in ("long_plan", "big_plan"):
+        if case.setup not in cache:
+            cache[case.setup] = (long_plan if case.setup == "long_plan" else big_plan)(client)
+        path = path.format(id=cache[case.setup])
     server.watchdog.reset_window()
     t0 = time.perf_counter()
     status: int | str = "error"

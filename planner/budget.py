@@ -34,6 +34,7 @@ from dynamics.robot import Limits, RobotModel
 
 BRANCHES_PER_HOLE = 4  # IK branches assessed per hole (front/back x up/down)
 VALIDATION_STEP_S = 1e-3  # planner.validate.MAX_STEP_S: a move's validation grid step
+MAX_GRID_SAMPLES = 3_000_000  # any one time grid, whatever the budget (a last guard)
 TOP_FREQUENCY_MARGIN = 1.1  # on the sampled workspace's highest natural frequency
 _TOP_HZ: dict[int, tuple[RobotModel, float]] = {}
 
@@ -51,7 +52,7 @@ class Budget:
 
     max_blow_samples: int = 200_000_000
     max_samples_per_rivet: int = 1_000_000
-    max_plan_duration_s: float = 36_000.0
+    max_plan_duration_s: float = 14_400.0
     max_move_samples: int = 60_000
     max_download_samples: int = 10_000_000
 
@@ -158,3 +159,11 @@ def check_download(duration_s: float, rate_hz: float, budget: Budget) -> None:
                          "RIVETPLAN_MAX_DOWNLOAD_SAMPLES",
                          f"a {duration_s:.6g} s plan at {rate_hz:g} Hz is too many rows; ask "
                          "for a lower rate_hz", duration_s=duration_s, rate_hz=rate_hz)
+
+
+def check_grid(what: str, samples: int) -> None:
+    """The last guard of any time grid (validation, sampling): MAX_GRID_SAMPLES, whatever the
+    budget, raised before the grid is allocated (a request the estimates let through)."""
+    if samples > MAX_GRID_SAMPLES:
+        raise _too_large(f"{what}_samples", samples, MAX_GRID_SAMPLES,
+                         "planner.budget.MAX_GRID_SAMPLES", f"the {what} grid is too large")

@@ -30,6 +30,7 @@ import numpy as np
 
 from dynamics.rigid_body import inverse_dynamics
 from dynamics.robot import Limits, RobotModel
+from planner.budget import check_grid
 from planner.errors import LimitViolation
 
 logger = logging.getLogger(__name__)
@@ -147,6 +148,7 @@ def sample_times(
     if duration == 0:
         return np.zeros(1)
     n = max(min_samples, int(math.ceil(duration / max_step_s)) + 1)
+    check_grid("validation", n)  # planner.budget: a hard cap before the grid is allocated
     grid = np.linspace(0.0, duration, n)
     static = getattr(traj, "static_intervals", None)
     extra = []

@@ -16,7 +16,6 @@ from __future__ import annotations
 import importlib.util
 import os
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -230,23 +229,6 @@ def _session_pids(sid: int) -> list[int]:
     return pids
 
 
-def test_kill_9_leaves_no_process_behind(tmp_path):
-    srv = abuse.ServerGroup(tmp_path, env={"RIVETPLAN_WARM_POOL": "true"})
-    srv.start()  # ready: the worker processes are up
-    try:
-        sid = srv.proc.pid
-        before = _session_pids(sid)
-        assert len(before) >= 3, before  # server, fork server, workers
-        os.kill(srv.proc.pid, 9)  # the server only, as the OOM killer or a crash would
-        srv.proc.wait(timeout=10)
-        time.sleep(5)
-        left = _session_pids(sid)
-        assert left == [], f"{len(left)} processes left 5 s after kill -9: {left}"
-    finally:
-        srv.kill()
-        srv.watchdog.stop()
-
-
 def test_the_watchdog_kills_a_group_past_its_limit(tmp_path):
     """The watchdog itself: a process that grows past a small limit is killed, not waited on."""
     import subprocess
@@ -263,4 +245,23 @@ def test_the_watchdog_kills_a_group_past_its_limit(tmp_path):
         dog.stop()
         if proc.poll() is None:
             proc.kill()
-    assert threading.active_count() >= 1
+
+
+def test_kill_9_leaves_no_process_behind(server, client):
+    """Last in this module: it ends the module's server."""
+    srv = server
+    try:
+        r = client.post("/v1/plans", json=abuse.small_plan(60))  # 60 legs: the worker pool
+        assert r.status_code == 201, r.text
+        sid = srv.proc.pid
+        before = _session_pids(sid)
+        n_workers = os.cpu_count() or 1
+        # server, fork server, resource tracker, workers
+        assert len(before) >= 3 + min(n_workers, 8), before
+        os.kill(srv.proc.pid, 9)  # the server only, as the OOM killer or a crash would
+        srv.proc.wait(timeout=10)
+        time.sleep(5)
+        left = _session_pids(sid)
+        assert left == [], f"{len(left)} processes left 5 s after kill -9: {left}"
+    finally:
+        srv.kill()
