@@ -144,7 +144,7 @@ class PlanOptions(_In):
     max_tip_deflection_m: float = Field(_OPTIONS.max_tip_deflection_m, gt=0.0, le=1.0,
                                         description="holes above it are unsuitable [m]")
     reject_unsuitable: bool = _OPTIONS.reject_unsuitable
-    time_limit_s: float = Field(_OPTIONS.time_limit_s, gt=0.0, le=86_400.0,
+    time_limit_s: float = Field(_OPTIONS.time_limit_s, gt=0.0,
                                 description="[s]; capped to RIVETPLAN_TIME_LIMIT_S")
     wait: bool = Field(_OPTIONS.wait, description="false: answer 202 at once, plan in the "
                                                   "background")
