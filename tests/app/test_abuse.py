@@ -112,7 +112,7 @@ def test_downloads_beyond_the_bound_get_429(server, client):
     r = client.post("/v1/plans", json={**abuse.small_plan(3),
                                        "gun": {"frequency_hz": 2.0, "blows": 100}})
     url = f"/v1/plans/{r.json()['id']}/trajectory"
-    streams = [client.stream("GET", url, params={"format": "json", "rate_hz": 1000})
+    streams = [client.stream("GET", url, params={"format": "json", "rate_hz": 500})
                for _ in range(2)]  # RIVETPLAN_MAX_DOWNLOADS = 2
     opened = [s.__enter__() for s in streams]
     try:
