@@ -253,7 +253,7 @@ def cases() -> list[Case]:
         Case("download 7400 s plan as json at 1000 Hz (10 s)", "GET",
              "/v1/plans/{id}/trajectory", params={"format": "json", "rate_hz": 1000},
              setup="long_plan", stream_s=10.0, expect=(200,)),
-        Case("5000-hole plan (legit): its csv at 250 Hz (60 s of it)", "GET",
+        Case("the big plan (legit, --big-holes): csv at 250 Hz (60 s)", "GET",
              "/v1/plans/{id}/trajectory", params={"format": "csv", "rate_hz": 250},
              setup="big_plan", stream_s=60.0, expect=(200,)),
         Case("timeout: 120 holes OCP in 0.3 s", "POST", "/v1/plans",
@@ -272,22 +272,28 @@ def long_plan(client: httpx.Client) -> str:
     return r.json()["id"]
 
 
+BIG_HOLES = 5000
+BIG_LIMIT_S = 600.0  # the server runs with RIVETPLAN_TIME_LIMIT_S at this (a 2-core machine)
+
+
 def big_plan(client: httpx.Client) -> str:
-    """The 5000-hole plan in the background (202), polled until done (at most 300 s)."""
-    r = client.post("/v1/plans", json=big_pattern(), timeout=120)
+    """The BIG_HOLES-hole plan in the background (202), polled until done."""
+    body = big_pattern(BIG_HOLES)
+    body["options"]["time_limit_s"] = BIG_LIMIT_S
+    r = client.post("/v1/plans", json=body, timeout=120)
     if r.status_code != 202:
         raise RuntimeError(f"the big plan was not accepted: {r.status_code} {r.text[:300]}")
-    pid, end = r.json()["id"], time.monotonic() + 300
+    pid, end = r.json()["id"], time.monotonic() + BIG_LIMIT_S + 60
     while time.monotonic() < end:
         p = client.get(f"/v1/plans/{pid}", timeout=30).json()
         if p["status"] != "running":
             if p["status"] != "done":
                 raise RuntimeError(f"the big plan failed: {p['error']}")
-            print(f"  (the 5000-hole plan: cycle {p['summary']['cycle_time_s']:.0f} s, solved "
-                  f"in {p['summary']['solve_time_s']:.1f} s)", flush=True)
+            print(f"  (the {BIG_HOLES}-hole plan: cycle {p['summary']['cycle_time_s']:.0f} s, "
+                  f"solved in {p['summary']['solve_time_s']:.1f} s)", flush=True)
             return pid
         time.sleep(1.0)
-    raise RuntimeError("the big plan did not finish in 300 s")
+    raise RuntimeError(f"the big plan did not finish in {BIG_LIMIT_S + 60:g} s")
 
 
 def next_small_plan_s(client: httpx.Client, limit_s: float = 30.0) -> float:
@@ -320,7 +326,15 @@ def run_case(server: ServerGroup, client: httpx.Client, case: Case,
     path = case.path
     if case.setup in ("long_plan", "big_plan"):
         if case.setup not in cache:
-            cache[case.setup] = (long_plan if case.setup == "long_plan" else big_plan)(client)
+            try:
+                cache[case.setup] = (long_plan if case.setup == "long_plan" else
+                                     big_plan)(client)
+            except RuntimeError as exc:
+                cache[case.setup] = None
+                print(f"  (setup failed: {exc})", flush=True)
+        if cache[case.setup] is None:
+            return Outcome(case.name, "setup", "", 0.0, 0.0, float("inf"), False,
+                           "its plan could not be made")
         path = path.format(id=cache[case.setup])
     server.watchdog.reset_window()
     t0 = time.perf_counter()
@@ -415,9 +429,13 @@ def main() -> int:
     ap.add_argument("--rss-limit-mb", type=float, default=2048.0)
     ap.add_argument("--cases", default="", help="comma-separated case names (default all)")
     ap.add_argument("--no-load", action="store_true")
+    ap.add_argument("--big-holes", type=int, default=BIG_HOLES,
+                    help="holes of the legit big plan whose download is timed")
     args = ap.parse_args()
+    globals()["BIG_HOLES"] = args.big_holes
     with tempfile.TemporaryDirectory(prefix="rivetplan-abuse-") as tmp:
-        server = ServerGroup(Path(tmp), rss_limit=int(args.rss_limit_mb * 2**20))
+        server = ServerGroup(Path(tmp), rss_limit=int(args.rss_limit_mb * 2**20),
+                             env={"RIVETPLAN_TIME_LIMIT_S": str(BIG_LIMIT_S)})
         server.start()
         print(f"server ready on {server.url}; group RSS at rest "
               f"{server.watchdog.peak / 2**20:.0f} MB (watchdog limit {args.rss_limit_mb:g} MB)")
