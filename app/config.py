@@ -22,6 +22,7 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_MAX_DOWNLOAD_SAMPLES | 10000000 | rows of one download, duration x rate_hz (413) |
 | RIVETPLAN_MAX_DOWNLOADS | 2 | trajectory downloads streaming at once; more get 429 busy |
 | RIVETPLAN_MIN_FREE_BYTES | 50000000 | less free space: /readyz 503 store_unavailable |
+| RIVETPLAN_MAX_CANDIDATES | 5000 | placement advice over more candidate frames gets 413 too_large |
 """
 
 from __future__ import annotations
@@ -87,6 +88,8 @@ class Settings(BaseSettings):
                       max_plan_duration_s=self.max_plan_duration_s,
                       max_move_samples=self.max_move_samples,
                       max_download_samples=self.max_download_samples)
+    max_candidates: int = Field(
+        default=5000, ge=1, description="candidate frames allowed in one placement advice")
 
     @field_validator("database_url", "map_file", "api_key", mode="before")
     @classmethod

@@ -15,6 +15,7 @@ them into worker processes (solver caches are rebuilt per process).
 from __future__ import annotations
 
 import logging
+from functools import partial
 
 from planner.motion.base import Backend, infeasible
 from planner.motion.move import Move, Profile
@@ -45,6 +46,8 @@ BACKENDS = {
     "ruckig": RuckigBackend,
     "toppra": ToppraBackend,
     "zvd": ZvdBackend,
+    "zvd_two": partial(ZvdBackend, name="zvd_two", kind="zvd_two"),
+    "ei_mean": partial(ZvdBackend, name="ei_mean", kind="ei_mean"),
     "ruckig_jerk": JerkTunedRuckigBackend,
 }
 _DEFAULTS: dict[str, Backend] = {}
