@@ -123,9 +123,13 @@ def test_streamed_pieces_are_exactly_the_sampled_trajectory():
     for rows in (5, 37, 1000):
         parts = list(res.trajectory.iter_sample(200.0, max_rows=rows))
         assert len(parts) > 1 or rows == 1000
-        for name in ("t", *whole.CHANNELS, "phase", "hole"):
+        for name in ("t", "phase", "hole"):
             got = np.concatenate([getattr(p, name) for p in parts])
             np.testing.assert_array_equal(got, getattr(whole, name), err_msg=name)
+        for name in whole.CHANNELS:  # the same to rounding (batched evaluation of the modes)
+            got = np.concatenate([getattr(p, name) for p in parts])
+            np.testing.assert_allclose(got, getattr(whole, name), rtol=1e-12, atol=1e-18,
+                                       err_msg=name)
 
 
 def test_cancelled_generations():
