@@ -45,7 +45,7 @@ def die_with_parent() -> bool:
 def shared_generation(ctx):
     """A new pool's shared cancellation integer (pass it to `init_worker` in every worker)."""
     global _SHARED
-    _SHARED = ctx.Value("q", 0)
+    _SHARED = ctx.Value("q", 0, lock=False)  # one writer (the plan thread): no semaphore
     return _SHARED
 
 
@@ -64,8 +64,7 @@ def next_generation() -> int:
 def cancel(gen: int) -> None:
     """Cancel every leg of generation `gen` and earlier that has not started."""
     if _SHARED is not None:
-        with _SHARED.get_lock():
-            _SHARED.value = max(_SHARED.value, gen)
+        _SHARED.value = max(_SHARED.value, gen)
 
 
 def cancelled(gen: int) -> bool:
