@@ -7,6 +7,9 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_DATABASE_URL | sqlite in the data dir | SQLAlchemy URL of the plan store |
 | RIVETPLAN_DATA_DIR | ~/.local/share/rivetplan | where the SQLite file lives |
 | RIVETPLAN_MAP_FILE | the shipped map | a vibration-map file to use instead |
+| RIVETPLAN_ROBOT_FILE | paper robot | robot file (`rivetplan identify`); the map must match |
+| RIVETPLAN_MAX_RECORDS | 64 | POST /v1/robot/identify with more records gets 413 too_large |
+| RIVETPLAN_MAX_RECORD_SAMPLES | 200000 | records with more samples get 413 too_large |
 | RIVETPLAN_API_KEY | unset (no auth) | set: POSTs need `Authorization: Bearer <key>` |
 | RIVETPLAN_MAX_BODY_BYTES | 5000000 | larger request bodies get 413 too_large |
 | RIVETPLAN_MAX_HOLES | 5000 | patterns with more holes get 413 too_large |
@@ -22,17 +25,22 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_MAX_DOWNLOAD_SAMPLES | 10000000 | rows of one download, duration x rate_hz (413) |
 | RIVETPLAN_MAX_DOWNLOADS | 2 | trajectory downloads streaming at once; more get 429 busy |
 | RIVETPLAN_MIN_FREE_BYTES | 50000000 | less free space: /readyz 503 store_unavailable |
+| RIVETPLAN_JOINT_NAMES | the robot model's (j1,j2,j3) | joint names of the downloads, `a,b,c` |
+| RIVETPLAN_BASE_FRAME | base_link | frame_id of the joint_trajectory download's header |
 | RIVETPLAN_MAX_CANDIDATES | 5000 | placement advice over more candidate frames gets 413 too_large |
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 from pydantic import Field, field_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from planner.budget import Budget
+from planner.errors import InvalidParameterError
+from planner.export import DEFAULT_FRAME_ID, check_joint_names
 
 _BUDGET = Budget()
 
@@ -53,6 +61,12 @@ class Settings(BaseSettings):
                            description="directory of the default SQLite store")
     map_file: Path | None = Field(default=None,
                                   description="vibration-map file; default the shipped map")
+    robot_file: Path | None = Field(default=None,
+                                    description="robot file (rivetplan identify); default the "
+                                                "paper's robot with zeta 0.02")
+    max_records: int = Field(default=64, ge=1, description="records in one identification")
+    max_record_samples: int = Field(default=200_000, ge=1,
+                                    description="samples (rows) in one ring-down record")
     api_key: str | None = Field(default=None,
                                 description="when set, POST endpoints need this Bearer key")
     max_body_bytes: int = Field(default=5_000_000, ge=1, description="request body limit [B]")
@@ -88,10 +102,28 @@ class Settings(BaseSettings):
                       max_plan_duration_s=self.max_plan_duration_s,
                       max_move_samples=self.max_move_samples,
                       max_download_samples=self.max_download_samples)
+
+    joint_names: Annotated[tuple[str, ...] | None, NoDecode] = Field(
+        default=None, description="the downloads' joint names, j1..j3 in order (comma-"
+        "separated in the environment); default the robot model's")
+    base_frame: str = Field(default=DEFAULT_FRAME_ID, min_length=1,
+                            description="frame_id of the joint_trajectory download's header")
+
+    @field_validator("joint_names", mode="before")
+    @classmethod
+    def _split_names(cls, value):
+        if isinstance(value, str):
+            value = [] if value.strip() == "" else [n.strip() for n in value.split(",")]
+        if value is None or len(value) == 0:
+            return None
+        try:
+            return check_joint_names(value)
+        except InvalidParameterError as exc:
+            raise ValueError(exc.message) from None
     max_candidates: int = Field(
         default=5000, ge=1, description="candidate frames allowed in one placement advice")
 
-    @field_validator("database_url", "map_file", "api_key", mode="before")
+    @field_validator("database_url", "map_file", "robot_file", "api_key", mode="before")
     @classmethod
     def _empty_is_unset(cls, value):
         return None if isinstance(value, str) and value.strip() == "" else value

@@ -16,16 +16,37 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+from fastapi.routing import APIRoute
 from fastapi_offline import FastAPIOffline
+from pydantic.json_schema import models_json_schema
 from starlette.middleware.gzip import GZipMiddleware
 
 from app.config import Settings
 from app.errors import BodyLimitMiddleware, InterruptedPlanError, error_body, install_handlers
-from app.routes import advice, analysis, health, maps, plans, robot, suitability
+from app.routes import (
+    advice,
+    analysis,
+    health,
+    identify,
+    maps,
+    patterns,
+    plans,
+    robot,
+    suitability,
+    web,
+)
 from app.routes.deps import MapHolder, ServiceState
 from app.routes.plan_runner import PlanRunner
+from app.schemas import JointTrajectory, TrajectoryColumns
 from app.store import Store
-from dynamics.robot import paper_robot
+from dynamics.robot_file import (
+    RobotFile,
+    builtin_robot,
+    check_map_matches,
+    read_robot_file,
+    shipped_map_path,
+)
 from planner import plan as planner_plan
 
 logger = logging.getLogger(__name__)
@@ -52,17 +73,62 @@ def _warm_pool(robot, done: threading.Event) -> None:
         done.set()
 
 
+def load_robot(settings: Settings) -> RobotFile:
+    """The robot the service runs: RIVETPLAN_ROBOT_FILE, else the paper's. With a robot file,
+    the map (RIVETPLAN_MAP_FILE, else the shipped one) must have been built for it:
+    RobotMapMismatchError (one line naming both fingerprints) otherwise."""
+    if settings.robot_file is None:
+        return builtin_robot()
+    rf = read_robot_file(settings.robot_file)
+    check_map_matches(rf, settings.map_file or shipped_map_path())
+    return rf
+
+
+DOWNLOAD_MODELS = (TrajectoryColumns, JointTrajectory)  # the download's JSON bodies
+
+
+def _operation_id(route: APIRoute) -> str:
+    """A route's operationId: its function's name (create_plan, get_plan, ...)."""
+    return route.name
+
+
+def _openapi(app: FastAPI, api_key: str | None) -> dict:
+    """The OpenAPI document: FastAPI's, plus the download's models (a streamed response has
+    no response_model), and the bearer scheme only where an API key is configured."""
+    if app.openapi_schema is not None:
+        return app.openapi_schema
+    doc = get_openapi(title=app.title, version=app.version, summary=app.summary,
+                      description=app.description, routes=app.routes,
+                      separate_input_output_schemas=False)
+    _, extra = models_json_schema([(m, "serialization") for m in DOWNLOAD_MODELS],
+                                  ref_template="#/components/schemas/{model}")
+    schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+    for name, schema in extra.get("$defs", {}).items():
+        schemas.setdefault(name, schema)
+    if api_key is None:
+        doc["components"].pop("securitySchemes", None)
+        for item in doc["paths"].values():
+            for op in item.values():
+                if isinstance(op, dict):
+                    op.pop("security", None)
+                    op.get("responses", {}).pop("401", None)
+    app.openapi_schema = doc
+    return doc
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
-    """The service for `settings` (default: from the environment)."""
+    """The service for `settings` (default: from the environment). Refuses (raises
+    RobotMapMismatchError) a robot file whose map does not match it."""
     settings = settings or Settings()
     _configure_logging(settings.log_level)
+    robot_file = load_robot(settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store = Store(settings.resolved_database_url(), settings.min_free_bytes)
         store.fail_stale(error_body(InterruptedPlanError.code,
                                     "the server stopped while the plan ran")["error"])
-        robot_ = paper_robot()
+        robot_ = robot_file.robot
         maps_ = MapHolder(settings.map_file, robot_)
         maps_.start()
         runner = PlanRunner(store, robot_)
@@ -74,7 +140,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         else:
             workers_ready.set()
         app.state.service = ServiceState(settings=settings, store=store, robot=robot_,
-                                         maps=maps_, runner=runner, workers_ready=workers_ready)
+                                         maps=maps_, runner=runner, workers_ready=workers_ready,
+                                         robot_file=robot_file)
         logger.info("rivetplan service up: store %s", store.engine.url.render_as_string())
         try:
             yield
@@ -92,11 +159,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description="SI units everywhere; arrays of joints ordered j1, j2, j3. Every error is "
                     '{"error": {"code", "message", "details"}}.',
         lifespan=lifespan,
+        separate_input_output_schemas=False,
+        generate_unique_id_function=_operation_id,
     )
+    app.openapi = lambda: _openapi(app, settings.api_key)  # type: ignore[method-assign]
     app.add_middleware(GZipMiddleware, minimum_size=settings.gzip_min_bytes,
                        compresslevel=GZIP_LEVEL)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     install_handlers(app, settings.api_key)
-    for module in (health, robot, analysis, suitability, advice, plans, maps):
+    for module in (health, robot, identify, analysis, suitability, advice, plans, maps, patterns,
+                   web):
         app.include_router(module.router)
+    app.mount("/web", web.static_files(), name="web")
     return app

@@ -11,10 +11,11 @@ constructors, so no rule is written twice. Defaults are read from the core's typ
 from __future__ import annotations
 
 import math
+from dataclasses import asdict
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, RootModel
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from dynamics.impact import Gun as CoreGun
 from dynamics.kinematics import BRANCHES
@@ -25,6 +26,7 @@ from planner.advice.blow_rate import RateSweep as CoreRateSweep
 from planner.advice.placement import PlacementWeights as CorePlacementWeights
 from planner.advice.region import RegionError as CoreRegionError
 from planner.advice.region import SearchRegion as CoreSearchRegion
+from planner.band import Band as CoreBand
 from planner.budget import Budget
 from planner.pattern import HolePattern as CoreHolePattern
 from planner.pattern import pattern_from_dict
@@ -70,6 +72,13 @@ UnitVec = Annotated[list[Annotated[float, Field(ge=-2.0, le=2.0)]],
 def _limit_vec(name: str):
     return Annotated[list[Annotated[float, Field(gt=0.0, le=LIMIT_MAX[name])]],
                      Field(min_length=3, max_length=3)]
+
+
+# a character that is not whitespace to Python's str.strip(), spelled the same for JSON Schema's
+# (ECMA 262) regular expressions and Python's: \S differs between them (\x85, \x1c-\x1f)
+NOT_BLANK = (r"[^\t-\r\x1c-\x20\x85\xa0\u1680\u2000-\u200a\u2028\u2029\u202f\u205f"
+             r"\u3000]")
+PositiveVec3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3, max_length=3)]
 Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 Mat3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
 Branch = Literal[BRANCHES]  # type: ignore[valid-type]
@@ -107,13 +116,14 @@ class Gun(_In):
                                    "RIVETPLAN_MAX_SAMPLES_PER_RIVET)")
     pulse_width_s: float = Field(_GUN.pulse_width_s, ge=GUN_BOUNDS["pulse_width_s"][0],
                                  le=GUN_BOUNDS["pulse_width_s"][1],
-                                 description="half-sine width [s]")
+                                 description="half-sine width [s], below 1 / frequency_hz")
     damping_ratio: float = Field(_GUN.damping_ratio, ge=0.0, lt=1.0,
                                  description="modal damping ratio")
 
 
 class Hole(_In):
-    id: Text = Field(max_length=MAX_ID_CHARS, description="unique within the pattern")
+    id: Text = Field(min_length=1, max_length=MAX_ID_CHARS, pattern=NOT_BLANK,
+                     description="unique within the pattern, not blank")
     position: CoordVec = Field(description="panel frame [m]")
     normal: UnitVec | None = Field(None, description="unit push direction into the panel, "
                                                   "panel frame; null: none")
@@ -143,11 +153,22 @@ class Limits(_In):
 
 
 class RobustBand(_In):
-    stiffness_rel: float = Field(0.05, ge=0.0, lt=0.9,
-                                 description="each joint's stiffness within (1 +- this) of the "
-                                             "model's")
-    zeta_min: float = Field(0.015, ge=0.0, lt=1.0, description="lowest modal damping ratio")
-    zeta_max: float = Field(0.03, ge=0.0, lt=1.0, description="highest modal damping ratio")
+    """Fields left out come from the robot's identification when the service runs an
+    identified robot file (RIVETPLAN_ROBOT_FILE), else from the defaults +-5 %, 0.015-0.03."""
+
+    stiffness_rel: Annotated[float, Field(ge=0.0, lt=0.9)] | Annotated[
+        list[Annotated[float, Field(ge=0.0, lt=0.9)]], Field(min_length=3, max_length=3)
+    ] | None = Field(None, description="each joint's stiffness within (1 +- this) of the "
+                                       "model's: one value, or one per joint")
+    zeta_min: float | None = Field(None, ge=0.0, lt=1.0, description="lowest modal damping "
+                                                                       "ratio")
+    zeta_max: float | None = Field(None, ge=0.0, lt=1.0, description="highest modal damping "
+                                                                       "ratio")
+
+    def to_core(self, identified: dict | None) -> CoreBand:
+        base = CoreBand() if identified is None else CoreBand.from_identification(identified)
+        given = {k: v for k, v in self.model_dump().items() if v is not None}
+        return CoreBand(**{**asdict(base), **given})
 
 
 class PlanOptions(_In):
@@ -176,7 +197,18 @@ class PlanOptions(_In):
                                              "moves planned from rest, the ringing waited out")
 
 
+_EXAMPLE_PLAN = {  # three holes of examples/curved_panel.json: plans in about a second
+    "holes": [{"id": f"s6-06{k}", "position": [-0.5646424733950354, 0.225 + 0.025 * k,
+                                                0.17466438509032167],
+               "normal": [0.5646424733950354, 0.0, 0.8253356149096783]} for k in range(3)],
+    "frame": {"translation": [0.55, 0.0, -0.15], "rpy": [0.0, 1.5707963267948966, 0.0]},
+    "options": {"timing": "toppra"},
+}
+
+
 class PlanRequest(HolePattern):
+    model_config = ConfigDict(**_In.model_config, json_schema_extra={"examples": [_EXAMPLE_PLAN]})
+
     limits: Limits = Field(default_factory=Limits)
     start_q: AngleVec | None = Field(None, description="[rad]; null: the robot's home")
     options: PlanOptions = Field(default_factory=PlanOptions)
@@ -222,6 +254,14 @@ class LimitsOut(_Out):
     torque: Vec3
 
 
+class BandOut(_Out):
+    """The identified 95 % band (the default band of the plan's `robust` option)."""
+
+    stiffness_rel: Vec3 = Field(description="+- relative half-width per joint (0.01 = 1 %)")
+    stiffness_pct: Vec3 = Field(description="the same in %")
+    damping_ratio: list[float] = Field(min_length=2, max_length=2, description="[low, high]")
+
+
 class Robot(_Out):
     name: str
     n_dof: int
@@ -232,6 +272,109 @@ class Robot(_Out):
     joint_min_rad: Vec3
     joint_max_rad: Vec3
     home_q_rad: Vec3
+    damping_ratio: float = Field(description="modal damping of every mode: the default of "
+                                             "every request's gun.damping_ratio")
+    source: str = Field(description="the robot file (RIVETPLAN_ROBOT_FILE), or builtin:<name>")
+    fingerprint: str = Field(description="sha256 of the dynamics and damping; a map built for "
+                                         "this robot has the same")
+    tool_mass_kg: float | None = Field(description="identified tool mass (in link 3), or null")
+    identified_band: BandOut | None = Field(description="the identification's 95 % band, or "
+                                                        "null for a robot not identified")
+
+
+# -- ring-down records and identification (POST /v1/robot/identify) ---------------------------
+class RecordSensor(_In):
+    """The accelerometer: axes of the base frame, or of a stated frame (a_base = R a_sensor)."""
+
+    frame: Literal["base", "sensor"] = "base"
+    rotation: Mat3 | None = Field(None, description="R, for frame 'sensor'")
+    full_scale_m_s2: float | None = Field(None, description="range; a sample at it is "
+                                                            "clipped [m/s^2]")
+
+
+class RecordGun(_In):
+    force_n: float = Field(_GUN.force_n, description="peak force of each blow [N]")
+    frequency_hz: float = Field(_GUN.frequency_hz, description="blow rate [Hz]")
+    blows: int = Field(_GUN.blows, description="blows")
+    pulse_width_s: float = Field(_GUN.pulse_width_s, description="half-sine width [s]")
+
+
+class RecordExcitation(_In):
+    """The gun's blow train (force known; first blow at time_s), or a tap (free decay after
+    time_s)."""
+
+    kind: Literal["blows", "tap"]
+    time_s: float = Field(0.0, description="first blow (or the tap) after the first sample [s]")
+    direction: Vec3 = Field(default_factory=lambda: [1.0, 0.0, 0.0],
+                            description="unit push direction, base frame")
+    gun: RecordGun = Field(default_factory=RecordGun)
+
+
+class RingDownRecordIn(_In):
+    """One ring-down record (the JSON record format). Non-finite samples and a missing pose or
+    sample rate pass the schema so that the 422 names the record and the field."""
+
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=True,
+                              json_schema_serialization_defaults_required=True)
+
+    format: Literal["rivetplan.ring_down"] = "rivetplan.ring_down"
+    version: int = 1
+    name: str = Field(description="names the record in errors and in the fit")
+    pose_rad: Vec3 | None = Field(None, description="required: the pose [rad]")
+    sample_rate_hz: float | None = Field(None, description="required [Hz]")
+    sensor: RecordSensor = Field(default_factory=RecordSensor)
+    excitation: RecordExcitation | None = Field(None, description="required")
+    samples_m_s2: list[list[float]] = Field(description="n rows of (ax, ay, az) [m/s^2]")
+    t_s: list[float] | None = Field(None, description="optional sample times [s], checked "
+                                                      "against sample_rate_hz")
+
+
+class IdentifyRequest(_In):
+    records: list[RingDownRecordIn] = Field(min_length=1, description="1 to "
+                                            "RIVETPLAN_MAX_RECORDS records")
+    fit_tool_mass: bool = Field(False, description="also fit a point mass at the tool point")
+
+
+class RecordPlotRequest(_In):
+    record: RingDownRecordIn
+
+
+class RecordFitOut(_Out):
+    record: str
+    frequencies_hz: list[float]
+    frequency_sigma_hz: list[float]
+    damping_ratios: list[float]
+    damping_sigma: list[float]
+    residual_rms_m_s2: float
+    signal_rms_m_s2: float
+    snr_db: float
+    matched_mode: list[int] = Field(description="model mode (0-2) of each fitted mode; -1 none")
+    model_frequencies_hz: Vec3 = Field(description="the calibrated model's at the pose")
+    frequency_error_rel: list[float | None]
+    damping_error: list[float | None]
+    rms_normalised: float | None = Field(description="the record's residual in sigma")
+
+
+class CalibrationOut(_Out):
+    stiffness_nm_per_rad: Vec3
+    stiffness_ci95_nm_per_rad: list[list[float]] = Field(description="[low, high] per joint")
+    damping_ratio: float
+    damping_ratio_ci95: list[float]
+    tool_mass_kg: float | None
+    tool_mass_ci95_kg: list[float] | None
+    band: BandOut
+    condition_number: float | None
+    chi2_reduced: float | None
+    warnings: list[str] = Field(description="rank deficiency, poorly determined parameters, "
+                                            "records or modes the model does not explain")
+    records: list[RecordFitOut]
+
+
+class Identification(_Out):
+    fingerprint: str = Field(description="of the calibrated robot file")
+    calibration: CalibrationOut
+    robot_file: dict[str, Any] = Field(description="the robot file (save it; run the service "
+                                                   "with RIVETPLAN_ROBOT_FILE)")
 
 
 class PoseAnalysis(_Out):
@@ -285,7 +428,10 @@ class Summary(_Out):
     n_rejected: int
     cycle_time_s: float
     motion_time_s: float
-    riveting_time_s: float
+    riveting_time_s: float = Field(description="the blow trains [s]")
+    settling_time_s: float = Field(description="waiting at the holes for the vibration to "
+                                   "settle before the first blow [s]; cycle_time_s = "
+                                   "motion_time_s + settling_time_s + riveting_time_s")
     max_abs_torque_nm: Vec3 = Field(description="of tau_total (rigid + impact)")
     max_abs_rigid_torque_nm: Vec3 = Field(description="of tau_rigid, held to the limits")
     max_tip_deflection_m: float
@@ -328,46 +474,79 @@ class PlanList(_Out):
     plans: list[PlanListItem]
 
 
-class TrajectoryColumns(_Out):
-    """format=json"""
+class HoleEvent(_Out):
+    """When the gun works at one planned hole, on the trajectory's clock (time_from_start)."""
 
-    joint_names: list[str]
+    index: int = Field(ge=0, description="position in the order (the `hole` channel)")
+    id: str
+    arrival_s: float = Field(description="the move ends [s]")
+    fire_s: float = Field(description="the first blow [s]")
+    departure_s: float = Field(description="the blow train's window ends [s]")
+
+
+class TrajectoryColumns(_Out):
+    """format=json: every channel, columnar."""
+
+    joint_names: list[str] = Field(min_length=3, max_length=3)
     rate_hz: float
-    t: list[float]
-    q: list[Vec3]
-    qd: list[Vec3]
-    qdd: list[Vec3]
-    tau_rigid: list[Vec3]
-    tau_gravity: list[Vec3]
-    tau_impact: list[Vec3]
-    tau_total: list[Vec3]
-    deflection: list[Vec3]
+    t: list[float] = Field(description="[s]")
+    q: list[Vec3] = Field(description="[rad]")
+    qd: list[Vec3] = Field(description="[rad/s]")
+    qdd: list[Vec3] = Field(description="[rad/s^2]")
+    tau_rigid: list[Vec3] = Field(description="M qdd + H + G [N m]")
+    tau_gravity: list[Vec3] = Field(description="G [N m]")
+    tau_impact: list[Vec3] = Field(description="J^T e F(t) while the gun fires [N m]")
+    tau_total: list[Vec3] = Field(description="tau_rigid + tau_impact [N m]")
+    deflection: list[Vec3] = Field(description="the flexible joints' lag [rad]")
     phase: list[Literal[PHASES]]  # type: ignore[valid-type]
-    hole: list[int]
+    hole: list[int] = Field(description="index into the order, or -1 while moving")
+    events: list[HoleEvent] = Field(description="per planned hole, in order")
+
+
+class Time(_Out):
+    """builtin_interfaces/Time."""
+
+    sec: int
+    nanosec: int = Field(ge=0, lt=1_000_000_000)
+
+
+class Header(_Out):
+    """std_msgs/Header: stamp zero (the controller starts the trajectory on receipt)."""
+
+    stamp: Time
+    frame_id: str = Field(description="the robot's base frame (RIVETPLAN_BASE_FRAME)")
 
 
 class Duration(_Out):
+    """builtin_interfaces/Duration."""
+
     sec: int
     nanosec: int = Field(ge=0, lt=1_000_000_000)
 
 
 class JointTrajectoryPoint(_Out):
-    positions: Vec3
-    velocities: Vec3
-    accelerations: Vec3
-    effort: Vec3
+    """trajectory_msgs/JointTrajectoryPoint."""
+
+    positions: Vec3 = Field(description="[rad]")
+    velocities: Vec3 = Field(description="[rad/s]")
+    accelerations: Vec3 = Field(description="[rad/s^2]")
+    effort: list[float] = Field(min_length=0, max_length=3, description="empty (effort=none), "
+                                "or 3 torques [N m]: tau_rigid (effort=rigid) or tau_total "
+                                "(effort=total)")
     time_from_start: Duration
 
 
 class JointTrajectory(_Out):
-    """format=joint_trajectory: ROS trajectory_msgs/JointTrajectory as JSON."""
+    """format=joint_trajectory: ROS 2 trajectory_msgs/msg/JointTrajectory as JSON (header,
+    joint_names, points), with the companion keys events, phase and hole, which are not message
+    fields."""
 
-    joint_names: list[str]
+    header: Header
+    joint_names: list[str] = Field(min_length=3, max_length=3)
     points: list[JointTrajectoryPoint]
-
-
-class TrajectoryDownload(RootModel[TrajectoryColumns | JointTrajectory]):
-    """A JSON download: TrajectoryColumns (format=json) or JointTrajectory."""
+    events: list[HoleEvent] = Field(description="per planned hole, in order")
+    phase: list[Literal[PHASES]] = Field(description="per point")  # type: ignore[valid-type]
+    hole: list[int] = Field(description="per point: index into the order, or -1")
 
 
 class MapField(_Out):
@@ -397,6 +576,78 @@ class MapInfo(_Out):
     statistics: MapStatisticsOut
 
 
+class PlanSeries(_Out):
+    """GET /v1/plans/{id}/series: the channels over a window, at most `points` rows."""
+
+    t_start_s: float = Field(description="the window's start [s]")
+    t_end_s: float = Field(description="the window's end [s]")
+    rate_hz: float = Field(description="the rate the plan was sampled at before reduction "
+                                       "[Hz]: min(1000, 100000 / duration)")
+    reduced: bool = Field(description="true: a min/max envelope (two rows per bucket, each "
+                                      "column's minimum and maximum in time order)")
+    t: list[float] = Field(description="[s]")
+    q: list[Vec3] = Field(description="[rad]")
+    qd: list[Vec3] = Field(description="[rad/s]")
+    tau_rigid: list[Vec3] = Field(description="M qdd + H + G [N m]")
+    tau_gravity: list[Vec3] = Field(description="G [N m]")
+    tau_impact: list[Vec3] = Field(description="J^T e F [N m]")
+    tau_total: list[Vec3] = Field(description="[N m]")
+    deflection: list[Vec3] = Field(description="the joints' deflection [rad]")
+    tip_deflection_m: list[float] = Field(description="|J deflection| [m]")
+    phase: list[Literal[PHASES]]  # type: ignore[valid-type]
+    hole: list[int] = Field(description="index into the order, or -1")
+
+
+class PlanArm(_Out):
+    """GET /v1/plans/{id}/arm: the arm at evenly spaced times, and the holes, base frame."""
+
+    duration_s: float
+    t: list[float] = Field(description="[s]")
+    q: list[Vec3] = Field(description="[rad]")
+    points_m: list[Annotated[list[Vec3], Field(min_length=4, max_length=4)]] = Field(
+        description="per frame: joint 1, 2, 3 origins and the tool point, base frame [m]")
+    hole_ids: list[str] = Field(description="the request's holes, in request order")
+    hole_positions_m: list[Vec3] = Field(description="base frame [m]")
+
+
+class MapSliceData(_Out):
+    """GET /v1/maps/default/slice: one field of the map at theta1, as numbers."""
+
+    name: str
+    unit: str = Field(description="SI unit of `values`")
+    label: str
+    theta1_deg: float
+    theta1_grid_deg: list[float] = Field(description="the map's grid angles of joint 1 [deg]")
+    theta2_deg: list[float] = Field(description="x axis [deg]")
+    theta3_deg: list[float] = Field(description="y axis [deg]")
+    values: list[list[float]] = Field(description="rows theta3, columns theta2, in `unit`")
+    percentile_90: float = Field(description="the map-wide 90th percentile, in `unit`")
+    percentile_99: float = Field(description="the map-wide 99th percentile, in `unit`")
+
+
+class ExampleItem(_Out):
+    name: str = Field(description="GET /v1/examples/{name} gives its HolePattern")
+    n_holes: int
+
+
+class ServiceInfo(_Out):
+    """GET /v1/service: what a client needs to know before it POSTs."""
+
+    version: str
+    auth_required: bool = Field(description="true: POSTs need Authorization: Bearer <key>")
+    max_body_bytes: int
+    max_holes: int
+    background_above_holes: int = Field(description="larger plans answer 202")
+    time_limit_s: float
+    timings: list[str] = Field(description="the timing backends")
+    csv_units: list[str] = Field(description="units of POST /v1/patterns/csv")
+    gun_defaults: Gun = Field(description="the gun a request gets when it names none")
+
+
+class ExampleList(_Out):
+    examples: list[ExampleItem]
+
+
 # -- conversions -------------------------------------------------------------------------------
 def to_core_gun(model: Gun) -> CoreGun:
     return CoreGun(**model.model_dump())
@@ -408,21 +659,26 @@ def to_core_pattern(model: HolePattern, max_holes: int) -> CoreHolePattern:
 
 
 def to_core_plan_request(model: PlanRequest, robot: RobotModel, max_holes: int,
-                         max_time_limit_s: float, budget: Budget | None = None
-                         ) -> CorePlanRequest:
+                         max_time_limit_s: float, band: dict | None = None,
+                         budget: Budget | None = None) -> CorePlanRequest:
     """The core's plan request; limits and start pose default to the robot's, the time limit
-    is capped to the service's."""
+    is capped to the service's; `band` is the robot's identified band (the default of the
+    robust option), if any."""
     pattern = to_core_pattern(model, max_holes)
     given = model.limits.model_dump()
     limits = CoreLimits(**{k: robot.limits.to_dict()[k] if v is None else v
                            for k, v in given.items()})
     options = model.options.model_dump()
     options["time_limit_s"] = min(options["time_limit_s"], max_time_limit_s)
+    robust = model.options.robust
+    options["robust"] = None if robust is None else robust.to_core(band)
     return CorePlanRequest.for_robot(robot, pattern, limits, model.start_q,
                                      CorePlanOptions(**options), budget)
 
 
-def robot_to_dict(robot: RobotModel) -> dict:
+def robot_to_dict(robot: RobotModel, robot_file=None) -> dict:
+    """GET /v1/robot; robot_file : dynamics.robot_file.RobotFile of `robot` (fingerprint,
+    damping, source, band)."""
     links = [{"mass_kg": float(m), "length_m": float(a), "com_m": c.tolist(),
               "inertia_kgm2": i.tolist()}
              for m, a, c, i in zip(robot.masses, robot.lengths, robot.com, robot.inertia,
@@ -431,7 +687,29 @@ def robot_to_dict(robot: RobotModel) -> dict:
             "stiffness_nm_per_rad": robot.stiffness.tolist(),
             "limits": robot.limits.to_dict(), "gravity_m_s2": robot.gravity,
             "joint_min_rad": robot.joint_min.tolist(), "joint_max_rad": robot.joint_max.tolist(),
-            "home_q_rad": robot.home.tolist()}
+            "home_q_rad": robot.home.tolist(),
+            "damping_ratio": robot_file.damping_ratio if robot_file else _GUN.damping_ratio,
+            "source": robot_file.source if robot_file else "builtin",
+            "fingerprint": robot_file.fingerprint if robot_file else "",
+            "tool_mass_kg": robot_file.tool_mass_kg if robot_file else None,
+            "identified_band": robot_file.band if robot_file else None}
+
+
+def with_robot_damping(body, damping_ratio: float):
+    """`body` (a request with a `gun`) whose gun's damping ratio, when the client left it out,
+    is the robot's (the calibrated arm's zeta, RIVETPLAN_ROBOT_FILE)."""
+    gun = body.gun
+    if "damping_ratio" in gun.model_fields_set or gun.damping_ratio == damping_ratio:
+        return body
+    return body.model_copy(update={"gun": gun.model_copy(update={"damping_ratio":
+                                                                  damping_ratio})})
+
+
+def to_core_record(model: RingDownRecordIn):
+    """The core's RingDownRecord (its validation: RecordError naming the record and field)."""
+    from dynamics.ring_down import record_from_dict
+
+    return record_from_dict(model.model_dump())
 
 
 def verdicts_to_dict(verdicts: tuple[HoleVerdict, ...]) -> dict:
@@ -447,8 +725,12 @@ def plan_body(plan_id: str, created: datetime, status: str, progress: float, req
               result: dict | None, error: dict | None) -> dict:
     """The Plan body of API.md from what the store holds."""
     result = result or {}
+    summary = result.get("summary")
+    if summary is not None and "settling_time_s" not in summary:  # stored before it existed
+        summary = {**summary, "settling_time_s": summary["cycle_time_s"]
+                   - summary["motion_time_s"] - summary["riveting_time_s"]}
     return {"id": plan_id, "created": created, "status": status, "progress": progress,
-            "error": error, "request": request, "summary": result.get("summary"),
+            "error": error, "request": request, "summary": summary,
             "order": result.get("order", []), "holes": result.get("holes", []),
             "rejected": result.get("rejected", []), "links": plan_links(plan_id)}
 
@@ -666,3 +948,16 @@ def blow_rate_to_dict(a) -> dict:
             "gain_ratio": a.gain_ratio, "margin_warning": a.margin_warning,
             "unreachable": list(a.unreachable), "holes": holes, "worst_holes": curves,
             "wall_time_s": a.wall_time_s}
+
+
+def map_slice_to_dict(vmap, theta1_deg: float, quantity: str) -> dict:
+    """One field of `vmap` at theta1 [deg], rows theta3 and columns theta2 (as slice.png)."""
+    sl = vmap.slice(math.radians(theta1_deg), quantity)
+    stats = vmap.statistics((90.0, 99.0))
+    return {"name": sl.name, "unit": sl.unit, "label": sl.label, "theta1_deg": theta1_deg,
+            "theta1_grid_deg": [math.degrees(a) for a in vmap.grid.angles(0)],
+            "theta2_deg": [math.degrees(a) for a in sl.theta2],
+            "theta3_deg": [math.degrees(a) for a in sl.theta3],
+            "values": sl.values.T.tolist(),
+            "percentile_90": stats.value(quantity, 90.0),
+            "percentile_99": stats.value(quantity, 99.0)}

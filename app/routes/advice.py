@@ -32,6 +32,7 @@ PNG = {"content": {"image/png": {"schema": {"type": "string", "format": "binary"
 
 
 @router.post("/v1/advice/placement", response_model=PlacementAdvice,
+             operation_id="advise_placement",
              responses={200: {**PNG, "description": "the advice (JSON), or with format=png a "
                               "heat map of the objective"}, **error_responses(*POST_ERRORS)},
              dependencies=[Depends(guard_post)])
@@ -54,7 +55,7 @@ def placement(body: PlacementRequest, state: State,
     return placement_to_dict(advice)
 
 
-@router.post("/v1/advice/blow-rate", response_model=BlowRateAdvice,
+@router.post("/v1/advice/blow-rate", response_model=BlowRateAdvice, operation_id="advise_blow_rate",
              responses={200: {**PNG, "description": "the sweep (JSON), or with format=png the "
                               "peak against the rate for the worst holes"},
                         **error_responses(*POST_ERRORS)},

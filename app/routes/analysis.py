@@ -7,7 +7,7 @@ import math
 from fastapi import APIRouter, Depends
 
 from app.routes.deps import POST_ERRORS, State, error_responses, guard_post
-from app.schemas import PoseAnalysis, PoseRequest, to_core_gun
+from app.schemas import PoseAnalysis, PoseRequest, to_core_gun, with_robot_damping
 from dynamics.errors import InvalidParameterError
 from dynamics.pose_analysis import analyse_pose
 from planner.budget import check_pattern
@@ -26,9 +26,10 @@ def _non_finite(value, path: str) -> str | None:
     return next((p for p in (_non_finite(v, k) for k, v in parts) if p is not None), None)
 
 
-@router.post("/v1/analysis/pose", response_model=PoseAnalysis,
+@router.post("/v1/analysis/pose", response_model=PoseAnalysis, operation_id="analyse_pose",
              responses=error_responses(*POST_ERRORS), dependencies=[Depends(guard_post)])
 def analyse(body: PoseRequest, state: State) -> dict:
+    body = with_robot_damping(body, state.damping_ratio)
     check_pattern(1, to_core_gun(body.gun), state.robot, state.settings.budget())
     result = analyse_pose(state.robot, body.q, body.qd, body.qdd, to_core_gun(body.gun)).to_dict()
     where = _non_finite(result, "")

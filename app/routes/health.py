@@ -15,12 +15,12 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/healthz", response_model=Health)
-async def healthz() -> dict:
+async def get_health() -> dict:
     return {"status": "ok"}
 
 
 @router.get("/readyz", response_model=Ready, responses=error_responses(503))
-async def readyz(state: State) -> dict:
+async def get_readiness(state: State) -> dict:
     state.maps.get(wait_s=0.0)  # NotReadyError / MapFileError -> 503
     problem = state.store.problem()  # cached file checks, no write
     if problem is not None:

@@ -9,9 +9,10 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Path, Query, Response
 from fastapi.responses import StreamingResponse
+from pydantic import StringConstraints
 from starlette.concurrency import iterate_in_threadpool, run_in_threadpool
 
-from app import plots
+from app import plots, series
 from app.errors import (
     BusyError,
     InterruptedPlanError,
@@ -19,27 +20,54 @@ from app.errors import (
     PlanNotDoneError,
     error_body,
 )
-from app.formats import FORMATS, MEDIA_TYPES, SUFFIXES, iter_format, plan_request_to_dict
 from app.routes.deps import POST_ERRORS, ServiceState, State, error_responses, guard_post
 from app.schemas import (
+    JointTrajectory,
     Plan,
+    PlanArm,
     PlanList,
     PlanRequest,
-    TrajectoryDownload,
+    PlanSeries,
+    TrajectoryColumns,
     plan_body,
     to_core_plan_request,
+    with_robot_damping,
 )
 from app.store import STALE_GRACE_S, PlanRecord, decode_trajectory
+from dynamics.errors import InvalidParameterError
 from planner.budget import check_download, check_pattern
+from planner.export import (
+    EFFORTS,
+    FORMATS,
+    MEDIA_TYPES,
+    SUFFIXES,
+    events_of,
+    iter_format,
+    plan_request_to_dict,
+    robot_joint_names,
+)
 from planner.trajectory import MAX_RATE_HZ, MIN_RATE_HZ, PlanTrajectory
 
 router = APIRouter(tags=["plans"])
 
-PlanId = Annotated[str, Path(description="the plan's id (from POST /v1/plans)", max_length=64)]
+PlanId = Annotated[str, Path(description="the plan's id (from POST /v1/plans)", min_length=1,
+                             max_length=64)]
 Format = Literal[FORMATS]  # type: ignore[valid-type]
+Effort = Literal[EFFORTS]  # type: ignore[valid-type]
+JointName = Annotated[str, StringConstraints(min_length=1, max_length=64, pattern=r"^[!-~]+$")]
+RateHz = Annotated[float, Query(ge=MIN_RATE_HZ, le=MAX_RATE_HZ, allow_inf_nan=False,
+                                description="[Hz]")]
+EffortQuery = Annotated[Effort, Query(
+    description="joint_trajectory: what each point's effort holds, [N m]: none (empty, the "
+                "default: a position/velocity controller refuses effort), rigid (tau_rigid = "
+                "M qdd + H + G) or total (tau_rigid + the gun's impact torque)")]
+JointNames = Annotated[list[JointName], Query(
+    min_length=3, max_length=3, json_schema_extra={"uniqueItems": True},
+    description="the names of j1, j2, j3 in the download (repeat the parameter three times); "
+                "default RIVETPLAN_JOINT_NAMES, else the robot model's")]
 PlotKind = Literal[plots.PLAN_PLOT_KINDS]  # type: ignore[valid-type]
+MAX_OFFSET = 2**31 - 1  # every SQL backend's integer: a larger one could only be a mistake
 PLOT_MAX_SAMPLES = 200_000  # plots sample a long plan more coarsely than 1 kHz
-MAX_OFFSET = 1_000_000_000  # GET /v1/plans?offset: far beyond any store, within SQL's integers
 PIECE_ROWS = 16_384  # a download samples this many rows at a time
 
 
@@ -97,6 +125,23 @@ class _TrajectoryCache:
 
 
 _cache = _TrajectoryCache()
+_sampled: OrderedDict[str, object] = OrderedDict()  # plan id -> its series' Trajectory
+_sampled_lock = threading.Lock()
+SAMPLED_CACHE = 2  # a sampled plan is up to SERIES_MAX_SAMPLES x 25 floats (~40 MB)
+
+
+def _series_trajectory(state: ServiceState, record: PlanRecord):
+    with _sampled_lock:
+        if record.id in _sampled:
+            _sampled.move_to_end(record.id)
+            return _sampled[record.id]
+    traj = _cache.get(state, record)
+    sampled = traj.sample(series.series_rate(traj.duration))
+    with _sampled_lock:
+        _sampled[record.id] = sampled
+        while len(_sampled) > SAMPLED_CACHE:
+            _sampled.popitem(last=False)
+    return sampled
 
 
 def _record(state: ServiceState, plan_id: str) -> PlanRecord:
@@ -126,18 +171,37 @@ def _done(state: ServiceState, plan_id: str) -> PlanRecord:
     return record
 
 
+PLAN_LINKS = {
+    "get_plan": {"operationId": "get_plan", "parameters": {"plan_id": "$response.body#/id"},
+                 "description": "the plan (GET its Location)"},
+    "download_trajectory": {"operationId": "download_trajectory",
+                            "parameters": {"plan_id": "$response.body#/id"},
+                            "description": "the plan's trajectory, once done"},
+    "plot_plan": {"operationId": "plot_plan", "parameters": {"plan_id": "$response.body#/id"},
+                  "description": "the plan's pictures, once done"},
+    "download_trajectory_csv": {"operationId": "download_trajectory_csv",
+                                "parameters": {"plan_id": "$response.body#/id"},
+                                "description": "the plan's trajectory as CSV, once done"},
+}
+LOCATION = {"Location": {"description": "/v1/plans/{id}", "schema": {"type": "string"}}}
+
+
 @router.post("/v1/plans", status_code=201, response_model=Plan,
              response_description="created: the plan, done (Location: /v1/plans/{id})",
-             responses={202: {"model": Plan, "description": "accepted: the plan runs in the "
-                              "background; GET its Location for progress"},
+             responses={201: {"links": PLAN_LINKS, "headers": LOCATION},
+                        202: {"model": Plan, "description": "accepted: the plan runs in the "
+                              "background; GET its Location for progress",
+                              "links": PLAN_LINKS, "headers": LOCATION},
                         **error_responses(*POST_ERRORS)},
              dependencies=[Depends(guard_post)])
 async def create_plan(body: PlanRequest, response: Response, state: State) -> dict:
     """Checks the request's budget before any work, then awaits the plan (no thread held)."""
     s = state.settings
+    body = with_robot_damping(body, state.damping_ratio)
+    band = state.robot_file.band  # an identified robot: the default band of `robust`
 
     def accept():
-        request = to_core_plan_request(body, state.robot, s.max_holes, s.time_limit_s,
+        request = to_core_plan_request(body, state.robot, s.max_holes, s.time_limit_s, band,
                                        s.budget())
         check_pattern(len(request.pattern), request.pattern.gun, state.robot, request.budget)
         problem = state.store.problem()  # a plan the store cannot keep is not started
@@ -174,32 +238,70 @@ def get_plan(plan_id: PlanId, state: State) -> dict:
     return plan_body(r.id, r.created, r.status, r.progress, r.request, r.result, r.error)
 
 
+def _ref(model) -> dict:
+    return {"$ref": f"#/components/schemas/{model.__name__}"}
+
+
+TRAJECTORY_CONTENT = {
+    "application/json": {"schema": {"oneOf": [_ref(TrajectoryColumns), _ref(JointTrajectory)]}},
+    "text/csv": {"schema": {"type": "string", "description": "t,q1,q2,q3,qd1,...,phase,hole,"
+                            "hole_id,fire_s,departure_s; one header row"}},
+}
+
+
 @router.get(
     "/v1/plans/{plan_id}/trajectory",
+    operation_id="download_trajectory",
     response_class=StreamingResponse,
-    responses={200: {"description": "the trajectory, as an attachment (format=json: "
-                     "TrajectoryColumns, joint_trajectory: JointTrajectory, csv: text)",
-                     "model": TrajectoryDownload,
-                     "content": {"text/csv": {"schema": {"type": "string"}}}},
+    responses={200: {"description": "the trajectory, as an attachment: format=json "
+                     "TrajectoryColumns, joint_trajectory JointTrajectory (both "
+                     "application/json), csv text/csv",
+                     "content": TRAJECTORY_CONTENT},
                **error_responses(404, 409, 422)},
 )
 def download_trajectory(
     plan_id: PlanId,
     state: State,
     format: Annotated[Format, Query(description="json | csv | joint_trajectory")] = "json",
-    rate_hz: Annotated[float, Query(ge=MIN_RATE_HZ, le=MAX_RATE_HZ, allow_inf_nan=False,
-                                    description="[Hz]")] = 250.0,
+    rate_hz: RateHz = 250.0,
+    effort: EffortQuery = "none",
+    joint_names: JointNames = None,  # type: ignore[assignment]
 ) -> StreamingResponse:
+    return _download(state, plan_id, format, rate_hz, effort, joint_names)
+
+
+@router.get(
+    "/v1/plans/{plan_id}/trajectory.csv",
+    operation_id="download_trajectory_csv",
+    response_class=StreamingResponse,
+    responses={200: {"description": "the trajectory as CSV, an attachment: the same as "
+                     "/trajectory?format=csv (for clients generated from this document, "
+                     "one content type per operation)",
+                     "content": {"text/csv": TRAJECTORY_CONTENT["text/csv"]}},
+               **error_responses(404, 409, 422)},
+)
+def download_trajectory_csv(plan_id: PlanId, state: State, rate_hz: RateHz = 250.0,
+                            ) -> StreamingResponse:
+    return _download(state, plan_id, "csv", rate_hz, "none", None)
+
+
+def _download(state: ServiceState, plan_id: str, format: str, rate_hz: float, effort: str,
+              joint_names: list[str] | None) -> StreamingResponse:
     """Streams: the rows are sampled PIECE_ROWS at a time as they are sent (memory independent
     of the plan's length); duration x rate_hz is bounded (413), and so is the number of
     downloads streaming at once (429)."""
     record = _done(state, plan_id)
+    names = tuple(joint_names) if joint_names else (state.settings.joint_names
+                                                    or robot_joint_names(state.robot))
     plan_traj = _cache.get(state, record)
     check_download(plan_traj.duration, rate_hz, state.settings.budget())
+    events = events_of((record.result or {}).get("holes", []))
+    chunks = iter_format(lambda: plan_traj.iter_sample(rate_hz, PIECE_ROWS), format,
+                         events=events, joint_names=names, frame_id=state.settings.base_frame,
+                         effort=effort)  # its arguments checked (422) before a slot is taken
     slots = _download_slots(state)
     slots.take()
     name = f"plan-{record.id}-{rate_hz:g}hz.{SUFFIXES[format]}"
-    chunks = iter_format(lambda: plan_traj.iter_sample(rate_hz, PIECE_ROWS), format)
 
     async def body():
         try:
@@ -230,3 +332,41 @@ def plot_plan(plan_id: PlanId, state: State,
         png = (plots.torques_png if kind == "torques" else plots.deflection_png)(
             sampled, record.result or {})
     return Response(png, media_type="image/png")
+
+
+@router.get("/v1/plans/{plan_id}/series", response_model=PlanSeries,
+            responses=error_responses(404, 409, 422))
+def plan_series(
+    plan_id: PlanId,
+    state: State,
+    points: Annotated[int, Query(ge=series.MIN_POINTS, le=series.MAX_POINTS,
+                                 description="at most this many rows")] = series.DEFAULT_POINTS,
+    t_start: Annotated[float | None, Query(allow_inf_nan=False, description="[s]; default 0")]
+    = None,
+    t_end: Annotated[float | None, Query(allow_inf_nan=False,
+                                         description="[s]; default the plan's end")] = None,
+) -> dict:
+    """The plan's channels between t_start and t_end, reduced to at most `points` rows by a
+    min/max envelope, for plotting a plan of any length (the downloads carry every sample)."""
+    record = _done(state, plan_id)
+    traj = _cache.get(state, record)
+    window = series.check_window(t_start, t_end, traj.duration)
+    if window is None:
+        raise InvalidParameterError(
+            f"t_end must not be before t_start, both within the plan's 0 to {traj.duration:g} s",
+            [{"field": "t_end", "location": "query", "t_start": t_start, "t_end": t_end}])
+    return series.channel_series(state.robot, _series_trajectory(state, record), *window,
+                                 points)
+
+
+@router.get("/v1/plans/{plan_id}/arm", response_model=PlanArm,
+            responses=error_responses(404, 409, 422))
+def plan_arm(
+    plan_id: PlanId,
+    state: State,
+    frames: Annotated[int, Query(ge=series.MIN_FRAMES, le=series.MAX_FRAMES,
+                                 description="evenly spaced times")] = series.DEFAULT_FRAMES,
+) -> dict:
+    """The arm's joint origins and tool point at `frames` times, and the holes (base frame)."""
+    record = _done(state, plan_id)
+    return series.arm_frames(state.robot, _cache.get(state, record), record.request, frames)

@@ -116,9 +116,11 @@ def test_downloads_beyond_the_bound_get_429(server, client):
                for _ in range(2)]  # RIVETPLAN_MAX_DOWNLOADS = 2
     opened = [s.__enter__() for s in streams]
     try:
+        readers = []  # held: a dropped iter_raw closes its connection, and frees its slot
         for resp in opened:
             assert resp.status_code == 200
-            next(resp.iter_raw(1024))  # streaming now
+            readers.append(resp.iter_raw(1024))
+            next(readers[-1])  # streaming now
         third = client.get(url, params={"format": "csv", "rate_hz": 10})
         assert third.status_code == 429
         assert _error_shape(third)["code"] == "busy"

@@ -98,6 +98,10 @@ def test_a_plan_is_created_with_its_location_and_defaults_filled_in(planned):
     assert req["options"]["timing"] == TIMING and req["options"]["ordering"] == "optimize"
     s = plan["summary"]
     assert s["n_holes"] == 7 and s["n_planned"] + s["n_rejected"] == 7
+    moving_settling_riveting = s["motion_time_s"] + s["settling_time_s"] + s["riveting_time_s"]
+    assert s["cycle_time_s"] == pytest.approx(moving_settling_riveting, rel=1e-12)
+    assert s["settling_time_s"] == pytest.approx(sum(h["fire_s"] - h["arrival_s"]
+                                                     for h in plan["holes"]))
     assert plan["order"] == [h["id"] for h in plan["holes"]]
     arrivals = [h["arrival_s"] for h in plan["holes"]]
     assert arrivals == sorted(arrivals)
@@ -154,9 +158,32 @@ def test_downloads_are_the_planned_trajectory_and_pass_the_validator(client, pla
     r = client.get(url, params={"format": "joint_trajectory", "rate_hz": rate_hz})
     assert r.status_code == 200
     jt = formats.read_joint_trajectory(r.content)
-    assert jt["joint_names"] == ("j1", "j2", "j3")
-    np.testing.assert_array_equal(jt["effort"], want.tau_rigid)
+    assert jt["joint_names"] == ("j1", "j2", "j3") and jt["frame_id"] == "base_link"
+    assert jt["effort"].shape == (len(want), 0)  # effort=none by default
     assert_valid(Samples(jt["t"], jt["q"], jt["qd"], jt["qdd"]), start, limits)
+    events = formats.read_events(r.content)
+    assert [e.id for e in events] == plan["order"] and [e.index for e in events] == list(
+        range(len(plan["order"])))
+    for e, h in zip(events, plan["holes"], strict=True):
+        assert (e.arrival_s, e.fire_s, e.departure_s) == (h["arrival_s"], h["fire_s"],
+                                                          h["departure_s"])
+    for effort, channel in (("rigid", want.tau_rigid), ("total", want.tau_total)):
+        r = client.get(url, params={"format": "joint_trajectory", "rate_hz": rate_hz,
+                                    "effort": effort})
+        np.testing.assert_array_equal(formats.read_joint_trajectory(r.content)["effort"],
+                                      channel)
+    assert client.get(f"{url}.csv", params={"rate_hz": rate_hz}).content == client.get(
+        url, params={"format": "csv", "rate_hz": rate_hz}).content
+
+
+def test_joint_names_are_chosen_per_request_and_checked(client, planned):
+    url = f"/v1/plans/{planned.json()['id']}/trajectory"
+    names = ["shoulder_pan", "shoulder_lift", "elbow"]
+    r = client.get(url, params={"format": "joint_trajectory", "joint_names": names})
+    assert r.status_code == 200 and r.json()["joint_names"] == names
+    for bad in (["a", "a", "b"], ["a", "b"], ["a", "b c", "d"]):
+        r = client.get(url, params={"format": "joint_trajectory", "joint_names": bad})
+        assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_request", bad
 
 
 def test_downloads_are_gzipped_when_accepted(client, planned):
@@ -272,3 +299,28 @@ def test_a_small_ocp_plan(client):
     r = client.post("/v1/plans", json={**example(3), "options": {"timing": "ocp"}})
     assert r.status_code == 201, r.text
     assert {h["move_backend"] for h in r.json()["holes"]} <= {"ocp", "ruckig", "toppra"}
+
+
+def test_robust_option_fires_on_the_bands_worst_case():
+    """options.robust: {} plans with the default band; a band the request gives is used as
+    given; both come back in the request as understood, and the robust plan waits longer."""
+    from fastapi.testclient import TestClient  # noqa: PLC0415
+
+    from app.main import create_app  # noqa: PLC0415
+
+    body = {"holes": [{"id": f"h{i}", "position": [0.75, 0.025 * i, 0.0]} for i in range(3)],
+            "options": {"timing": "ruckig"}}
+    with TestClient(create_app()) as c:
+        plain = c.post("/v1/plans", json=body)
+        robust = c.post("/v1/plans", json={**body, "options": {"timing": "ruckig",
+                                                                 "robust": {}}})
+        given = c.post("/v1/plans", json={**body, "options": {
+            "timing": "ruckig", "robust": {"stiffness_rel": [0.01, 0.02, 0.03]}}})
+        bad = c.post("/v1/plans", json={**body, "options": {"robust": {"zeta_min": 2}}})
+    assert plain.status_code == robust.status_code == given.status_code == 201, robust.text
+    assert robust.json()["request"]["options"]["robust"] == {
+        "stiffness_rel": 0.05, "zeta_min": 0.015, "zeta_max": 0.03}
+    assert given.json()["request"]["options"]["robust"]["stiffness_rel"] == [0.01, 0.02, 0.03]
+    assert (robust.json()["summary"]["cycle_time_s"]
+            > plain.json()["summary"]["cycle_time_s"])
+    assert bad.status_code == 422
