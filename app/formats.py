@@ -16,6 +16,7 @@ from planner.export import (  # noqa: F401 -- the app's names for the core's wri
     MEDIA_TYPES,
     SUFFIXES,
     HoleEvent,
+    Pieces,
     csv_header,
     events_of,
     iter_format,

@@ -18,6 +18,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
+from fastapi_offline import FastAPIOffline
 from pydantic.json_schema import models_json_schema
 from starlette.middleware.gzip import GZipMiddleware
 
@@ -124,7 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        store = Store(settings.resolved_database_url())
+        store = Store(settings.resolved_database_url(), settings.min_free_bytes)
         store.fail_stale(error_body(InterruptedPlanError.code,
                                     "the server stopped while the plan ran")["error"])
         robot_ = robot_file.robot
@@ -151,7 +152,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             planner_plan.shutdown_pool()
             store.close()
 
-    app = FastAPI(
+    app = FastAPIOffline(  # /docs and /redoc with the assets the package ships: no CDN
         title="rivetplan",
         version=API_VERSION,
         summary="Vibration-aware trajectory planning for robotic percussive riveting",

@@ -15,7 +15,7 @@ from dataclasses import asdict
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from dynamics.impact import Gun as CoreGun
 from dynamics.kinematics import BRANCHES
@@ -27,6 +27,7 @@ from planner.advice.placement import PlacementWeights as CorePlacementWeights
 from planner.advice.region import RegionError as CoreRegionError
 from planner.advice.region import SearchRegion as CoreSearchRegion
 from planner.band import Band as CoreBand
+from planner.budget import Budget
 from planner.pattern import HolePattern as CoreHolePattern
 from planner.pattern import pattern_from_dict
 from planner.request import ORDERINGS, TIMINGS
@@ -36,6 +37,43 @@ from planner.suitability import CLASSES, HoleVerdict
 from planner.trajectory import PHASES
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+# Bounds of the request's numbers (422 with the bound named): physical ranges far wider than
+# any cell's, narrow enough that no value overflows a solver. What scales the work beyond
+# them (tiny limits, many blows at a low rate) is the budget's (planner.budget, 413).
+MAX_COORD_M = 100.0  # positions, translations [m]
+MAX_ANGLE_RAD = 100.0  # rpy, start_q [rad]
+LIMIT_MAX = {"velocity": 1e3, "acceleration": 1e5, "jerk": 1e7, "torque": 1e6}
+GUN_BOUNDS = {"force_n": (0.0, 1e6), "frequency_hz": (0.5, 1000.0), "blows": (1, 10_000),
+              "pulse_width_s": (1e-6, 1.0)}
+MAX_ID_CHARS = 200
+
+
+def _scalar_values(value: str) -> str:
+    """Refuse strings that are not Unicode scalar values (lone surrogates, which JSON's
+    backslash-u escapes can spell but UTF-8 cannot store)."""
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        raise ValueError(f"must be valid Unicode (no lone surrogate; {exc.reason} at "
+                         f"character {exc.start})") from None
+    return value
+
+
+Text = Annotated[str, AfterValidator(_scalar_values)]
+Coord = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]
+Angle = Annotated[float, Field(ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)]
+CoordVec = Annotated[list[Coord], Field(min_length=3, max_length=3)]
+AngleVec = Annotated[list[Angle], Field(min_length=3, max_length=3)]
+UnitVec = Annotated[list[Annotated[float, Field(ge=-2.0, le=2.0)]],
+                    Field(min_length=3, max_length=3)]
+
+
+def _limit_vec(name: str):
+    return Annotated[list[Annotated[float, Field(gt=0.0, le=LIMIT_MAX[name])]],
+                     Field(min_length=3, max_length=3)]
+
+
 # a character that is not whitespace to Python's str.strip(), spelled the same for JSON Schema's
 # (ECMA 262) regular expressions and Python's: \S differs between them (\x85, \x1c-\x1f)
 NOT_BLANK = (r"[^\t-\r\x1c-\x20\x85\xa0\u1680\u2000-\u200a\u2028\u2029\u202f\u205f"
@@ -68,29 +106,34 @@ class Gun(_In):
     """The rivet gun (SI). `direction`: unit push direction in the base frame; null: the
     hole's normal where it has one, else (1, 0, 0)."""
 
-    force_n: float = Field(_GUN.force_n, gt=0, description="peak force of each blow [N]")
-    direction: Vec3 | None = Field(None, description="unit push direction, base frame")
-    frequency_hz: float = Field(_GUN.frequency_hz, gt=0, description="blow rate [Hz]")
-    blows: int = Field(_GUN.blows, ge=1, le=10_000, description="blows per rivet")
-    pulse_width_s: float = Field(_GUN.pulse_width_s, gt=0,
+    force_n: float = Field(_GUN.force_n, gt=GUN_BOUNDS["force_n"][0],
+                           le=GUN_BOUNDS["force_n"][1], description="peak force of each blow [N]")
+    direction: UnitVec | None = Field(None, description="unit push direction, base frame")
+    frequency_hz: float = Field(_GUN.frequency_hz, ge=GUN_BOUNDS["frequency_hz"][0],
+                                le=GUN_BOUNDS["frequency_hz"][1], description="blow rate [Hz]")
+    blows: int = Field(_GUN.blows, ge=GUN_BOUNDS["blows"][0], le=GUN_BOUNDS["blows"][1],
+                       description="blows per rivet (blows x samples per blow: "
+                                   "RIVETPLAN_MAX_SAMPLES_PER_RIVET)")
+    pulse_width_s: float = Field(_GUN.pulse_width_s, ge=GUN_BOUNDS["pulse_width_s"][0],
+                                 le=GUN_BOUNDS["pulse_width_s"][1],
                                  description="half-sine width [s], below 1 / frequency_hz")
-    damping_ratio: float = Field(_GUN.damping_ratio, ge=0, lt=1,
+    damping_ratio: float = Field(_GUN.damping_ratio, ge=0.0, lt=1.0,
                                  description="modal damping ratio")
 
 
 class Hole(_In):
-    id: str = Field(min_length=1, pattern=NOT_BLANK, description="unique within the pattern, "
-                    "not blank")
-    position: Vec3 = Field(description="panel frame [m]")
-    normal: Vec3 | None = Field(None, description="unit push direction into the panel, "
+    id: Text = Field(min_length=1, max_length=MAX_ID_CHARS, pattern=NOT_BLANK,
+                     description="unique within the pattern, not blank")
+    position: CoordVec = Field(description="panel frame [m]")
+    normal: UnitVec | None = Field(None, description="unit push direction into the panel, "
                                                   "panel frame; null: none")
 
 
 class PanelFrame(_In):
     """Pose of the panel frame in the robot base frame; R = Rz(yaw) Ry(pitch) Rx(roll)."""
 
-    translation: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="[m]")
-    rpy: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="roll, pitch, yaw "
+    translation: CoordVec = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="[m]")
+    rpy: AngleVec = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="roll, pitch, yaw "
                                                                            "[rad]")
 
 
@@ -103,10 +146,10 @@ class HolePattern(_In):
 class Limits(_In):
     """Per-joint limits, j1..j3; each null one is the robot's."""
 
-    velocity: PositiveVec3 | None = Field(None, description="[rad/s]")
-    acceleration: PositiveVec3 | None = Field(None, description="[rad/s^2]")
-    jerk: PositiveVec3 | None = Field(None, description="[rad/s^3]")
-    torque: PositiveVec3 | None = Field(None, description="rigid-body torque [N m]")
+    velocity: _limit_vec("velocity") | None = Field(None, description="[rad/s]")
+    acceleration: _limit_vec("acceleration") | None = Field(None, description="[rad/s^2]")
+    jerk: _limit_vec("jerk") | None = Field(None, description="[rad/s^3]")
+    torque: _limit_vec("torque") | None = Field(None, description="rigid-body torque [N m]")
 
 
 class RobustBand(_In):
@@ -131,18 +174,18 @@ class RobustBand(_In):
 class PlanOptions(_In):
     ordering: Literal[ORDERINGS] = _OPTIONS.ordering  # type: ignore[valid-type]
     timing: Literal[TIMINGS] = _OPTIONS.timing  # type: ignore[valid-type]
-    vibration_weight: float = Field(_OPTIONS.vibration_weight, ge=0,
+    vibration_weight: float = Field(_OPTIONS.vibration_weight, ge=0.0, le=1e6,
                                     description="weight of the residual vibration in the OCP")
-    max_tip_deflection_m: float = Field(_OPTIONS.max_tip_deflection_m, gt=0,
+    max_tip_deflection_m: float = Field(_OPTIONS.max_tip_deflection_m, gt=0.0, le=1.0,
                                         description="holes above it are unsuitable [m]")
     reject_unsuitable: bool = _OPTIONS.reject_unsuitable
-    time_limit_s: float = Field(_OPTIONS.time_limit_s, gt=0,
+    time_limit_s: float = Field(_OPTIONS.time_limit_s, gt=0.0,
                                 description="[s]; capped to RIVETPLAN_TIME_LIMIT_S")
     wait: bool = Field(_OPTIONS.wait, description="false: answer 202 at once, plan in the "
                                                   "background")
     return_to_start: bool = Field(_OPTIONS.return_to_start,
                                   description="end the plan back at start_q")
-    settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m, gt=0,
+    settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m, ge=1e-9, le=1.0,
                                       description="residual tip amplitude at which the gun "
                                                   "fires [m]")
     robust: RobustBand | None = Field(None, description="an uncertainty band of the arm: each "
@@ -167,7 +210,7 @@ class PlanRequest(HolePattern):
     model_config = ConfigDict(**_In.model_config, json_schema_extra={"examples": [_EXAMPLE_PLAN]})
 
     limits: Limits = Field(default_factory=Limits)
-    start_q: Vec3 | None = Field(None, description="[rad]; null: the robot's home")
+    start_q: AngleVec | None = Field(None, description="[rad]; null: the robot's home")
     options: PlanOptions = Field(default_factory=PlanOptions)
 
 
@@ -616,7 +659,8 @@ def to_core_pattern(model: HolePattern, max_holes: int) -> CoreHolePattern:
 
 
 def to_core_plan_request(model: PlanRequest, robot: RobotModel, max_holes: int,
-                         max_time_limit_s: float, band: dict | None = None) -> CorePlanRequest:
+                         max_time_limit_s: float, band: dict | None = None,
+                         budget: Budget | None = None) -> CorePlanRequest:
     """The core's plan request; limits and start pose default to the robot's, the time limit
     is capped to the service's; `band` is the robot's identified band (the default of the
     robust option), if any."""
@@ -629,7 +673,7 @@ def to_core_plan_request(model: PlanRequest, robot: RobotModel, max_holes: int,
     robust = model.options.robust
     options["robust"] = None if robust is None else robust.to_core(band)
     return CorePlanRequest.for_robot(robot, pattern, limits, model.start_q,
-                                     CorePlanOptions(**options))
+                                     CorePlanOptions(**options), budget)
 
 
 def robot_to_dict(robot: RobotModel, robot_file=None) -> dict:

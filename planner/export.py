@@ -24,6 +24,9 @@ order, the `hole` channel's value), "id", "arrival_s", "fire_s" (first blow), "d
 (the blow train's window ends)}, seconds on the trajectory's clock (time_from_start).
 
 Writers yield the document in chunks of rows (a download streams, however long the plan).
+They take a `Trajectory` or a callable giving a fresh iterator over its pieces
+(`PlanTrajectory.iter_sample`): the rows are then sampled as they are written, a piece at a
+time, and the memory does not grow with the plan's length.
 Floats are written with Python's shortest round-tripping repr, so `read_json` and `read_csv`
 give back the very same numbers.
 """
@@ -33,7 +36,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -127,12 +130,33 @@ def _chunks(n: int, size: int = CHUNK_ROWS) -> Iterator[slice]:
         yield slice(i, min(i + size, n))
 
 
-def _json_array(values: np.ndarray) -> Iterator[str]:
-    """A JSON array of `values` (rows of a 2-d array are arrays), in chunks."""
-    yield "["
-    for k, sl in enumerate(_chunks(len(values))):
-        yield ("," if k else "") + _dumps(values[sl].tolist())[1:-1]
-    yield "]"
+Pieces = Callable[[], Iterator[Trajectory]]  # a fresh pass over the rows, piece by piece
+Source = Trajectory | Pieces
+
+
+def _pieces(source: Source) -> Pieces:
+    """A Trajectory as one piece, or the pieces a PlanTrajectory streams (a callable giving
+    a fresh iterator, e.g. `lambda: plan_trajectory.iter_sample(rate_hz)`)."""
+    if isinstance(source, Trajectory):
+        return lambda: iter((source,))
+    return source
+
+
+def _first(pieces: Pieces) -> Trajectory:
+    return next(iter(pieces()))
+
+
+def _json_column(pieces: Pieces, get: Callable[[Trajectory], np.ndarray]) -> Iterator[bytes]:
+    """A JSON array of one column over every piece (rows of 2-d values are arrays), in
+    chunks of rows: the memory is one piece's."""
+    yield b"["
+    first = True
+    for piece in pieces():
+        values = np.asarray(get(piece))
+        for sl in _chunks(len(values)):
+            yield (("" if first else ",") + _dumps(values[sl].tolist())[1:-1]).encode()
+            first = False
+    yield b"]"
 
 
 def csv_header(joints: int = 3, events: bool = True) -> list[str]:
@@ -146,18 +170,22 @@ def _events_json(events: Sequence[HoleEvent]) -> str:
     return _dumps([e.to_dict() for e in events])
 
 
-def iter_json(traj: Trajectory, *, events: Sequence[HoleEvent] = (),
+def iter_json(source: Source, *, events: Sequence[HoleEvent] = (),
               joint_names: Sequence[str] | None = None) -> Iterator[bytes]:
-    names = list(joint_names or traj.joint_names)
+    """Columnar JSON: one pass over the pieces per column (the memory is one piece's)."""
+    pieces = _pieces(source)
+    head = _first(pieces)
+    names = list(joint_names or head.joint_names)
     yield (f'{{"joint_names":{_dumps(names)},'
-           f'"rate_hz":{_dumps(float(traj.rate_hz))},"t":').encode()
-    yield "".join(_json_array(traj.t)).encode()
+           f'"rate_hz":{_dumps(float(head.rate_hz))},"t":').encode()
+    yield from _json_column(pieces, lambda p: p.t)
     for name in CHANNELS:
         yield f',"{name}":'.encode()
-        for part in _json_array(getattr(traj, name)):
-            yield part.encode()
-    yield b',"phase":' + _dumps(np.asarray(traj.phase).tolist()).encode()
-    yield b',"hole":' + _dumps(np.asarray(traj.hole).tolist()).encode()
+        yield from _json_column(pieces, lambda p, name=name: getattr(p, name))
+    yield b',"phase":'
+    yield from _json_column(pieces, lambda p: p.phase)
+    yield b',"hole":'
+    yield from _json_column(pieces, lambda p: p.hole)
     yield b',"events":' + _events_json(events).encode() + b"}"
 
 
@@ -171,17 +199,22 @@ def _csv_event_cells(events: Sequence[HoleEvent]) -> dict[int, str]:
     return cells
 
 
-def iter_csv(traj: Trajectory, *, events: Sequence[HoleEvent] = (),
+def iter_csv(source: Source, *, events: Sequence[HoleEvent] = (),
              joint_names: Sequence[str] | None = None) -> Iterator[bytes]:
     del joint_names  # the columns are numbered q1..q3, as API.md fixes them
-    yield (",".join(csv_header(traj.q.shape[1] if traj.q.ndim == 2 else 3)) + "\n").encode()
-    phase, hole = np.asarray(traj.phase).tolist(), np.asarray(traj.hole).tolist()
     cells = _csv_event_cells(events)
-    for sl in _chunks(len(traj)):
-        block = np.column_stack([traj.t[sl]] + [getattr(traj, c)[sl] for c in CHANNELS])
-        rows = _dumps(block.tolist())[2:-2].split("],[")
-        yield "".join(f"{r},{p},{h},{cells.get(h, ',,')}\n"
-                      for r, p, h in zip(rows, phase[sl], hole[sl], strict=True)).encode()
+    header_done = False
+    for traj in _pieces(source)():
+        if not header_done:
+            joints = traj.q.shape[1] if traj.q.ndim == 2 else 3
+            yield (",".join(csv_header(joints)) + "\n").encode()
+            header_done = True
+        phase, hole = np.asarray(traj.phase).tolist(), np.asarray(traj.hole).tolist()
+        for sl in _chunks(len(traj)):
+            block = np.column_stack([traj.t[sl]] + [getattr(traj, c)[sl] for c in CHANNELS])
+            rows = _dumps(block.tolist())[2:-2].split("],[")
+            yield "".join(f"{r},{p},{h},{cells.get(h, ',,')}\n"
+                          for r, p, h in zip(rows, phase[sl], hole[sl], strict=True)).encode()
 
 
 def time_from_start(t: np.ndarray) -> list[dict]:
@@ -190,70 +223,106 @@ def time_from_start(t: np.ndarray) -> list[dict]:
     return [{"sec": int(s), "nanosec": int(n)} for s, n in zip(ns // NS, ns % NS, strict=True)]
 
 
-def ros_points(t: np.ndarray) -> np.ndarray:
+def ros_points(t: np.ndarray, next_t: float | None = None) -> np.ndarray:
     """Indices of the samples at times t (n,), [s], that become JointTrajectory points: all but
     a sample whose time rounds to the same nanosecond as the next one's (a controller needs
-    strictly increasing time_from_start; the later sample, the end of a segment, is kept)."""
+    strictly increasing time_from_start; the later sample, the end of a segment, is kept).
+    next_t: the time of the sample after t's last (a streamed piece's successor), if any."""
     ns = np.rint(np.asarray(t) * NS).astype(np.int64)
-    return np.flatnonzero(np.r_[ns[1:] != ns[:-1], True]) if ns.size else np.arange(0)
+    if not ns.size:
+        return np.arange(0)
+    last = next_t is None or int(np.rint(float(next_t) * NS)) != int(ns[-1])
+    return np.flatnonzero(np.r_[ns[1:] != ns[:-1], last])
 
 
-def iter_joint_trajectory(traj: Trajectory, *, events: Sequence[HoleEvent] = (),
+def _ros_pieces(pieces: Pieces) -> Iterator[tuple[Trajectory, np.ndarray]]:
+    """(piece, the indices of its samples that become points), one piece of look-ahead: a
+    piece's last sample is dropped when it rounds to the next piece's first."""
+    prev = None
+    for piece in pieces():
+        if not len(piece):
+            continue
+        if prev is not None:
+            yield prev, ros_points(prev.t, float(piece.t[0]))
+        prev = piece
+    if prev is not None:
+        yield prev, ros_points(prev.t)
+
+
+def iter_joint_trajectory(source: Source, *, events: Sequence[HoleEvent] = (),
                           joint_names: Sequence[str] | None = None,
                           frame_id: str = DEFAULT_FRAME_ID,
                           effort: str = "none") -> Iterator[bytes]:
+    """ROS 2 JointTrajectory JSON: the points in one pass over the pieces, then one pass
+    each for the companion phase and hole (the memory is one piece's, twice)."""
     effort = check_effort(effort)
-    names = list(joint_names or traj.joint_names)
+    pieces = _pieces(source)
+    names = list(joint_names or _first(pieces).joint_names)
     header = {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": frame_id}
     yield f'{{"header":{_dumps(header)},"joint_names":{_dumps(names)},"points":['.encode()
-    tau = {"rigid": traj.tau_rigid, "total": traj.tau_total}.get(effort)
-    keep = ros_points(traj.t)
-    for k, sl in enumerate(_chunks(len(keep))):
-        idx = keep[sl]
-        efforts = tau[idx].tolist() if tau is not None else [[]] * idx.size
-        points = [{"positions": p, "velocities": v, "accelerations": a, "effort": e,
-                   "time_from_start": tfs}
-                  for p, v, a, e, tfs in zip(traj.q[idx].tolist(), traj.qd[idx].tolist(),
-                                             traj.qdd[idx].tolist(), efforts,
-                                             time_from_start(traj.t[idx]), strict=True)]
-        yield (("," if k else "") + _dumps(points)[1:-1]).encode()
+    k = 0
+    for traj, keep in _ros_pieces(pieces):
+        tau = {"rigid": traj.tau_rigid, "total": traj.tau_total}.get(effort)
+        for sl in _chunks(len(keep)):
+            idx = keep[sl]
+            efforts = tau[idx].tolist() if tau is not None else [[]] * idx.size
+            points = [{"positions": p, "velocities": v, "accelerations": a, "effort": e,
+                       "time_from_start": tfs}
+                      for p, v, a, e, tfs in zip(traj.q[idx].tolist(), traj.qd[idx].tolist(),
+                                                 traj.qdd[idx].tolist(), efforts,
+                                                 time_from_start(traj.t[idx]), strict=True)]
+            yield (("," if k else "") + _dumps(points)[1:-1]).encode()
+            k += 1
     yield b'],"events":' + _events_json(events).encode()
-    yield b',"phase":' + _dumps(np.asarray(traj.phase)[keep].tolist()).encode()
-    yield b',"hole":' + _dumps(np.asarray(traj.hole)[keep].tolist()).encode() + b"}"
+    for key in ("phase", "hole"):
+        yield f',"{key}":['.encode()
+        first = True
+        for traj, keep in _ros_pieces(pieces):
+            values = np.asarray(getattr(traj, key))[keep]
+            for sl in _chunks(len(values)):
+                yield (("" if first else ",") + _dumps(values[sl].tolist())[1:-1]).encode()
+                first = False
+        yield b"]"
+    yield b"}"
 
 
 WRITERS = {"json": iter_json, "csv": iter_csv, "joint_trajectory": iter_joint_trajectory}
 
 
-def iter_format(traj: Trajectory, fmt: str, *, events: Sequence[HoleEvent] = (),
+def iter_format(source: Source, fmt: str, *, events: Sequence[HoleEvent] = (),
                 joint_names: Sequence[str] | None = None, frame_id: str = DEFAULT_FRAME_ID,
                 effort: str = "none") -> Iterator[bytes]:
-    """The download of `traj` in format `fmt` (one of FORMATS), in chunks.
+    """The download of `source` in format `fmt` (one of FORMATS), in chunks.
 
-    events : the planned holes' HoleEvents; joint_names : override of traj.joint_names;
-    frame_id, effort : joint_trajectory only (the header's frame; what `effort` holds)
+    source : a Trajectory, or a callable giving a fresh iterator over its pieces (e.g.
+        `lambda: plan_trajectory.iter_sample(rate_hz, rows)`): the writers then sample the
+        rows as they are sent, and the memory does not grow with the plan's length;
+    events : the planned holes' HoleEvents; joint_names : override of the joint names;
+    frame_id, effort : joint_trajectory only (the header's frame; what `effort` holds).
+    The arguments are checked here, before the first chunk (InvalidParameterError).
     """
     if fmt not in WRITERS:
         raise InvalidParameterError(f"format must be one of {list(FORMATS)}, got {fmt!r}",
                                     [{"field": "format", "value": fmt}])
     if joint_names is not None:
-        joint_names = check_joint_names(joint_names, len(traj.joint_names))
+        n_dof = len(source.joint_names) if isinstance(source, Trajectory) else len(JOINT_NAMES)
+        joint_names = check_joint_names(joint_names, n_dof)
     if fmt == "joint_trajectory":
-        return iter_joint_trajectory(traj, events=events, joint_names=joint_names,
-                                     frame_id=frame_id, effort=effort)
+        return iter_joint_trajectory(source, events=events, joint_names=joint_names,
+                                     frame_id=frame_id, effort=check_effort(effort))
     check_effort(effort)
-    return WRITERS[fmt](traj, events=events, joint_names=joint_names)
+    return WRITERS[fmt](source, events=events, joint_names=joint_names)
 
 
-def write(traj: Trajectory, fmt: str, **options) -> bytes:
-    """The whole download of `traj` in format `fmt` (options: see `iter_format`)."""
-    return b"".join(iter_format(traj, fmt, **options))
+def write(source: Source, fmt: str, **options) -> bytes:
+    """The whole download of `source` in format `fmt` (options: see `iter_format`)."""
+    return b"".join(iter_format(source, fmt, **options))
 
 
-def write_file(traj: Trajectory, fmt: str, path: str | Path, **options) -> None:
-    """Write the download of `traj` in format `fmt` to `path`."""
+def write_file(source: Source, fmt: str, path: str | Path, **options) -> None:
+    """Write the download of `source` in format `fmt` to `path`, chunk by chunk."""
     with Path(path).open("wb") as fh:
-        for chunk in iter_format(traj, fmt, **options):
+        for chunk in iter_format(source, fmt, **options):
             fh.write(chunk)
 
 

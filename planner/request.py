@@ -9,6 +9,7 @@ import numpy as np
 
 from dynamics.robot import Limits, RobotModel
 from planner.band import Band
+from planner.budget import Budget
 from planner.errors import InvalidParameterError
 from planner.motion.request import DEFAULT_TOLERANCE_M, MoveOptions
 from planner.pattern import HolePattern
@@ -100,12 +101,14 @@ class PlanRequest:
     """A whole plan's inputs (API.md's PlanRequest), defaults filled in.
 
     pattern : HolePattern; limits : Limits; start_q : ndarray, shape (3,), [rad]
+    budget : Budget -- the most work the plan may take (planner.budget)
     """
 
     pattern: HolePattern
     limits: Limits
     start_q: np.ndarray
     options: PlanOptions = field(default_factory=PlanOptions)
+    budget: Budget = field(default_factory=Budget)
 
     def __post_init__(self):
         q = np.array(self.start_q, dtype=float)
@@ -124,6 +127,7 @@ class PlanRequest:
         limits: Limits | None = None,
         start_q=None,
         options: PlanOptions | None = None,
+        budget: Budget | None = None,
     ) -> PlanRequest:
         """A request with the robot's limits and home pose where none are given."""
         return PlanRequest(
@@ -131,4 +135,5 @@ class PlanRequest:
             limits=limits or robot.limits,
             start_q=robot.home if start_q is None else start_q,
             options=options or PlanOptions(),
+            budget=budget or Budget(),
         )

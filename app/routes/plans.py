@@ -10,9 +10,16 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Depends, Path, Query, Response
 from fastapi.responses import StreamingResponse
 from pydantic import StringConstraints
+from starlette.concurrency import iterate_in_threadpool, run_in_threadpool
 
 from app import plots, series
-from app.errors import InterruptedPlanError, NotFoundError, PlanNotDoneError, error_body
+from app.errors import (
+    BusyError,
+    InterruptedPlanError,
+    NotFoundError,
+    PlanNotDoneError,
+    error_body,
+)
 from app.routes.deps import POST_ERRORS, ServiceState, State, error_responses, guard_post
 from app.schemas import (
     JointTrajectory,
@@ -28,6 +35,7 @@ from app.schemas import (
 )
 from app.store import STALE_GRACE_S, PlanRecord, decode_trajectory
 from dynamics.errors import InvalidParameterError
+from planner.budget import check_download, check_pattern
 from planner.export import (
     EFFORTS,
     FORMATS,
@@ -60,6 +68,36 @@ JointNames = Annotated[list[JointName], Query(
 PlotKind = Literal[plots.PLAN_PLOT_KINDS]  # type: ignore[valid-type]
 MAX_OFFSET = 2**31 - 1  # every SQL backend's integer: a larger one could only be a mistake
 PLOT_MAX_SAMPLES = 200_000  # plots sample a long plan more coarsely than 1 kHz
+PIECE_ROWS = 16_384  # a download samples this many rows at a time
+
+
+class DownloadSlots:
+    """At most `n` downloads stream at once; one more gets 429 busy at once."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.used = 0
+        self._lock = threading.Lock()
+
+    def take(self) -> None:
+        with self._lock:
+            if self.used >= self.n:
+                raise BusyError(f"{self.used} downloads are streaming, the most allowed "
+                                "(RIVETPLAN_MAX_DOWNLOADS); retry shortly",
+                                [{"downloads": self.used, "limit": self.n,
+                                  "setting": "RIVETPLAN_MAX_DOWNLOADS"}])
+            self.used += 1
+
+    def give(self) -> None:
+        with self._lock:
+            self.used -= 1
+
+
+_slots: dict[int, DownloadSlots] = {}
+
+
+def _download_slots(state: ServiceState) -> DownloadSlots:
+    return _slots.setdefault(id(state), DownloadSlots(state.settings.max_downloads))
 
 
 class _TrajectoryCache:
@@ -156,21 +194,30 @@ LOCATION = {"Location": {"description": "/v1/plans/{id}", "schema": {"type": "st
                               "links": PLAN_LINKS, "headers": LOCATION},
                         **error_responses(*POST_ERRORS)},
              dependencies=[Depends(guard_post)])
-def create_plan(body: PlanRequest, response: Response, state: State) -> dict:
+async def create_plan(body: PlanRequest, response: Response, state: State) -> dict:
+    """Checks the request's budget before any work, then awaits the plan (no thread held)."""
     s = state.settings
     body = with_robot_damping(body, state.damping_ratio)
     band = state.robot_file.band  # an identified robot: the default band of `robust`
-    request = to_core_plan_request(body, state.robot, s.max_holes, s.time_limit_s, band)
-    echo = plan_request_to_dict(request)
-    vmap = state.maps.get()
+
+    def accept():
+        request = to_core_plan_request(body, state.robot, s.max_holes, s.time_limit_s, band,
+                                       s.budget())
+        check_pattern(len(request.pattern), request.pattern.gun, state.robot, request.budget)
+        problem = state.store.problem()  # a plan the store cannot keep is not started
+        if problem is not None:
+            raise problem
+        return request, plan_request_to_dict(request), state.maps.get()
+
+    request, echo, vmap = await run_in_threadpool(accept)
     background = not request.options.wait or len(request.pattern) > s.background_above_holes
     job = state.runner.new_job(request, echo, vmap, background)
     if background:
-        state.runner.start_background(job)
+        await run_in_threadpool(state.runner.start_background, job)
         response.status_code = 202
         body_out = plan_body(job.id, job.created, "running", 0.0, echo, None, None)
     else:
-        result = state.runner.run_sync(job)
+        result = await state.runner.run_sync(job)
         body_out = plan_body(job.id, job.created, "done", 1.0, echo, result, None)
     response.headers["Location"] = f"/v1/plans/{job.id}"
     return body_out
@@ -240,15 +287,30 @@ def download_trajectory_csv(plan_id: PlanId, state: State, rate_hz: RateHz = 250
 
 def _download(state: ServiceState, plan_id: str, format: str, rate_hz: float, effort: str,
               joint_names: list[str] | None) -> StreamingResponse:
+    """Streams: the rows are sampled PIECE_ROWS at a time as they are sent (memory independent
+    of the plan's length); duration x rate_hz is bounded (413), and so is the number of
+    downloads streaming at once (429)."""
     record = _done(state, plan_id)
     names = tuple(joint_names) if joint_names else (state.settings.joint_names
                                                     or robot_joint_names(state.robot))
-    traj = _cache.get(state, record).sample(rate_hz)
+    plan_traj = _cache.get(state, record)
+    check_download(plan_traj.duration, rate_hz, state.settings.budget())
     events = events_of((record.result or {}).get("holes", []))
-    chunks = iter_format(traj, format, events=events, joint_names=names,
-                         frame_id=state.settings.base_frame, effort=effort)
+    chunks = iter_format(lambda: plan_traj.iter_sample(rate_hz, PIECE_ROWS), format,
+                         events=events, joint_names=names, frame_id=state.settings.base_frame,
+                         effort=effort)  # its arguments checked (422) before a slot is taken
+    slots = _download_slots(state)
+    slots.take()
     name = f"plan-{record.id}-{rate_hz:g}hz.{SUFFIXES[format]}"
-    return StreamingResponse(chunks, media_type=MEDIA_TYPES[format],
+
+    async def body():
+        try:
+            async for chunk in iterate_in_threadpool(chunks):
+                yield chunk
+        finally:
+            slots.give()
+
+    return StreamingResponse(body(), media_type=MEDIA_TYPES[format],
                              headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
 

@@ -12,6 +12,7 @@ from app.schemas import (
     verdicts_to_dict,
     with_robot_damping,
 )
+from planner.budget import check_pattern
 from planner.suitability import assess_holes
 
 router = APIRouter(tags=["suitability"])
@@ -22,4 +23,5 @@ router = APIRouter(tags=["suitability"])
 def assess_suitability(body: HolePattern, state: State) -> dict:
     body = with_robot_damping(body, state.damping_ratio)
     pattern = to_core_pattern(body, state.settings.max_holes)
+    check_pattern(len(pattern), pattern.gun, state.robot, state.settings.budget())
     return verdicts_to_dict(assess_holes(state.robot, pattern, vmap=state.maps.get()))

@@ -291,9 +291,11 @@ def test_one_schema_per_model_and_readable_operation_ids(client):
     assert {"Plan", "PlanRequest", "TrajectoryColumns", "JointTrajectory", "HoleEvent"} <= names
     ops = {op["operationId"] for item in doc["paths"].values() for op in item.values()}
     assert {"create_plan", "get_plan", "list_plans", "download_trajectory",
-            "download_trajectory_csv", "plot_plan", "get_robot", "analyse_pose",
-            "assess_suitability", "get_map", "get_map_slice", "get_health",
-            "get_readiness", "advise_placement", "advise_blow_rate"} == ops
+            "download_trajectory_csv", "plot_plan", "plan_series", "plan_arm", "get_robot",
+            "identify", "record_plot", "analyse_pose", "assess_suitability", "get_map",
+            "get_map_slice", "map_slice_data", "get_health", "get_readiness",
+            "advise_placement", "advise_blow_rate", "service_info", "list_examples",
+            "get_example", "pattern_csv"} == ops
     for item in doc["paths"].values():
         for op in item.values():
             assert "200" in op["responses"] or "201" in op["responses"]
@@ -335,8 +337,10 @@ def test_schema_bounds_are_the_validation_bounds(client):
                                        ("damping_ratio", 0.999, 1.0),
                                        ("force_n", 1e-6, 0.0)):
         def post(value, field=gun_field):
+            # at 100 Hz, 10 000 blows stay inside the sampling budget (samples per rivet, 413)
             return client.post("/v1/suitability", json={"holes": [REACHABLE],
-                                                        "gun": {field: value}})
+                                                        "gun": {field: value,
+                                                                "frequency_hz": 100.0}})
         assert post(inside).status_code == 200, (gun_field, inside)
         error_of(post(outside), 422, "invalid_request")
     for hid in ("", " "):

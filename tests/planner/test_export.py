@@ -155,3 +155,36 @@ def test_time_from_start_is_strictly_increasing_even_for_a_sub_nanosecond_last_s
     assert len(ns) == 4 and all(b > a for a, b in zip(ns, ns[1:], strict=False))
     assert doc["points"][-1]["positions"] == traj.q[-1].tolist()  # the end is kept
     assert len(doc["phase"]) == len(doc["hole"]) == 4
+
+
+def _pieces_of(traj: Trajectory, cuts: list[int]):
+    """A callable giving `traj` again as consecutive pieces cut at rows `cuts` (what
+    PlanTrajectory.iter_sample yields), an empty piece among them."""
+    edges = [0, *cuts, len(traj)]
+
+    def piece(a: int, b: int) -> Trajectory:
+        fields = {k: getattr(traj, k)[a:b] for k in ("t", "phase", "hole", *Trajectory.CHANNELS)}
+        return Trajectory(rate_hz=traj.rate_hz, joint_names=traj.joint_names, **fields)
+
+    return lambda: iter([piece(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+                        + [piece(len(traj), len(traj))])
+
+
+@pytest.mark.parametrize("fmt", formats.FORMATS)
+def test_streamed_pieces_write_the_same_bytes_as_the_whole(fmt):
+    """Writers fed pieces (the service's streaming downloads) write byte for byte what they
+    write from the whole Trajectory, events, names, effort and the sub-nanosecond drop
+    included, also where the dropped sample ends a piece."""
+    traj = synthetic(formats.CHUNK_ROWS + 40)
+    t = traj.t.copy()
+    t[10] = t[11] - 1e-11  # sample 10 is dropped from joint_trajectory: it ends a piece below
+    traj = Trajectory(**{**{k: getattr(traj, k) for k in ("rate_hz", "phase", "hole",
+                                                            *Trajectory.CHANNELS)}, "t": t})
+    options = {"events": EVENTS, "joint_names": ("a", "b", "c")}
+    if fmt == "joint_trajectory":
+        options.update(effort="total", frame_id="cell")
+    whole = formats.write(traj, fmt, **options)
+    for cuts in ([11], [1, 11, 12, formats.CHUNK_ROWS + 1], list(range(1, 30))):
+        assert formats.write(_pieces_of(traj, cuts), fmt, **options) == whole, cuts
+    if fmt == "joint_trajectory":
+        assert len(json.loads(whole)["points"]) == len(traj) - 1
