@@ -9,6 +9,8 @@ acceleration and jerk limits only) between the poses each plan rivets at. Method
   zvd        -- ruckig shaped by a ZVD shaper (mode 1) + wait
   zvd_two    -- ruckig shaped by ZVD on modes 1 and 2 in series + wait
   ruckig_jerk-- ruckig with the jerk limit tuned per move + wait
+"fire max" is the largest tip envelope at a first blow when the plan is replayed, motion and
+fire times fixed, by `planner.band.replay` with the nominal model (must be <= 0.05 mm).
 Usage: python bench/cycle.py [--patterns grid100,curved,flat] [--methods ...]
 """
 
@@ -24,10 +26,12 @@ import numpy as np
 
 from dynamics.robot import paper_robot
 from dynamics.vibration_map import default_map
+from planner.band import replay
 from planner.motion.ruckig_backend import ruckig_profile
 from planner.pattern import pattern_from_dict, read_pattern
 from planner.plan import plan
 from planner.request import PlanOptions, PlanRequest
+from planner.trajectory import MoveSegment
 
 ROOT = Path(__file__).resolve().parents[1]
 METHODS = {
@@ -58,6 +62,18 @@ def floor_s(result) -> float:
     return moves + sum(h.departure_s - h.fire_s for h in result.holes)
 
 
+def fire_max(result, robot, gun) -> float:
+    """The largest tip envelope at any first blow [m], the plan's motion and fire times
+    replayed by `planner.band.replay` (its own propagation loop) with the nominal model."""
+    moves = [s.move for s in result.trajectory.segments if isinstance(s, MoveSegment)]
+    q = np.array([h.verdict.q for h in result.holes])
+    e = np.array([h.verdict.push_direction for h in result.holes])
+    waits = np.array([h.fire_s - h.arrival_s for h in result.holes])
+    rp = replay(robot, moves, q, e, gun, [gun.damping_ratio], [robot.stiffness],
+                result.request.options.settle_tolerance_m, waits)
+    return float(rp.envelope_at_fire.max())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--patterns", default="grid100,curved,flat")
@@ -67,7 +83,7 @@ def main() -> None:
     robot, vmap = paper_robot(), default_map()
     print(f"{'pattern':8} {'method':12} {'cycle':>8} {'moving':>8} {'settling':>9} "
           f"{'riveting':>9} {'floor':>8} {'c/floor':>8} {'settle%':>8} {'solve':>7} "
-          f"{'re-planned':>10}")
+          f"{'re-planned':>10} {'fire max':>9}")
     for pname in args.patterns.split(","):
         pattern = _pattern(pname)
         for method in args.methods.split(","):
@@ -83,14 +99,16 @@ def main() -> None:
                    "riveting_s": s.riveting_time_s, "floor_s": fl,
                    "cycle_over_floor": s.cycle_time_s / fl,
                    "settling_share": settling / s.cycle_time_s, "solve_s": solve,
-                   "legs_replanned": res.stage_times_s.get("legs_replanned", 0)}
+                   "legs_replanned": res.stage_times_s.get("legs_replanned", 0),
+                   "fire_max_m": fire_max(res, robot, pattern.gun)}
             if args.json:
                 print(json.dumps(row))
             else:
                 print(f"{pname:8} {method:12} {s.cycle_time_s:8.1f} {s.motion_time_s:8.1f} "
                       f"{settling:9.1f} {s.riveting_time_s:9.1f} {fl:8.1f} "
                       f"{s.cycle_time_s / fl:8.3f} {100 * settling / s.cycle_time_s:7.1f}% "
-                      f"{solve:7.1f} {row['legs_replanned']:10d}", flush=True)
+                      f"{solve:7.1f} {row['legs_replanned']:10d} "
+                      f"{row['fire_max_m'] * 1e3:7.4f}mm", flush=True)
 
 
 if __name__ == "__main__":
