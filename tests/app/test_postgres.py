@@ -9,13 +9,13 @@ from __future__ import annotations
 import json
 import re
 import threading
-from datetime import datetime, timedelta
+from datetime import datetime
 from pathlib import Path
 
 import httpx
 import pytest
 
-from app.store import STALE_GRACE_S, Store
+from app.store import Store
 from dynamics.vibration_map import MapGrid, build_map
 from tests.app.live import Server
 from tests.app.pg import PORT
@@ -120,27 +120,14 @@ def test_a_server_killed_mid_plan_leaves_no_half_plan(servers, database):
         assert c.get(f"/v1/plans/{running['id']}").json()["status"] == "running"
     srv.kill()  # SIGKILL while the plan runs: no shutdown hook marks it failed
     srv.start()
+    # the new server fails the dead process's plan at start-up (issue 14), with nothing of
+    # a half-computed result stored; the finished plan is untouched
     with httpx.Client(base_url=srv.url, timeout=60) as c:
         after = c.get(f"/v1/plans/{running['id']}").json()
-        assert after["status"] == "running" and after["summary"] is None
-        assert after["order"] == [] and after["holes"] == []
+        assert after["status"] == "failed" and after["error"]["code"] == "interrupted"
+        assert after["summary"] is None and after["order"] == [] and after["holes"] == []
         r = c.get(f"/v1/plans/{running['id']}/trajectory")
         assert r.status_code == 409 and r.json()["error"]["code"] == "not_done"
-        assert c.get(f"/v1/plans/{done['id']}").json() == done
-    # once its time limit and the grace have passed, a store on start-up fails it
-    created = datetime.fromisoformat(running["created"])
-    later = created + timedelta(seconds=running["request"]["options"]["time_limit_s"]
-                                + STALE_GRACE_S + 1)
-    store = Store(database)
-    try:
-        err = {"code": "interrupted", "message": "the server stopped while the plan ran",
-               "details": []}
-        assert store.fail_stale(err, now=later) == 1
-    finally:
-        store.close()
-    with httpx.Client(base_url=srv.url, timeout=60) as c:
-        failed = c.get(f"/v1/plans/{running['id']}").json()
-        assert failed["status"] == "failed" and failed["error"]["code"] == "interrupted"
         assert c.get(f"/v1/plans/{done['id']}").json() == done
 
 
