@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tests.app import browser  # noqa: E402
-from tests.app.test_server import free_port  # noqa: E402
+from tests.app.live import free_port  # noqa: E402
 
 VIEWS = ("summary-box", "panel-plot", "timeline-plot", "plot-q", "plot-tau_rigid",
          "plot-tau_total", "plot-deflection", "plot-tip", "arm-plot", "map-plot")
