@@ -279,7 +279,7 @@ def plan(
                               [np.zeros(6)] * len(ringing))
     requests = [
         MoveRequest(robot, a, b, request.limits, move_opts, current_state=x0)
-        for a, b, x0 in zip(path[:-1], path[1:], starts, strict=False)
+        for a, b, x0 in zip(path[:-1], path[1:], starts[: len(path) - 1], strict=True)
     ]
     work.check_moves([r.distance for r in requests], request.limits,
                      len(seq) * gun.duration_s, request.budget)

@@ -131,10 +131,6 @@ def check_rate(rate_hz) -> float:
     return float(rate_hz)
 
 
-def _modal_to_joint(tm: TargetModes, eta, eta_dot):
-    return eta @ tm.shapes.T, eta_dot @ tm.shapes.T
-
-
 def _joint_to_modal(tm: TargetModes, delta, delta_dot):
     p = tm.participation  # Phi^T M: eta = Phi^T M delta for mass-normalised modes
     return p @ delta, p @ delta_dot

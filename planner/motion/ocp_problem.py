@@ -455,7 +455,7 @@ class MoveProblem:
             except LimitViolation as exc:
                 move, failure = None, exc
             else:
-                if rounds < MODEL_ROUNDS and self._correct_model(move, w):
+                if rounds < MODEL_ROUNDS and self._correct_model(move):
                     rounds += 1  # the exact arrival is off the bound: correct and re-solve
                     extra = {**extra, "model_rounds": rounds}
                     w0 = w
@@ -469,7 +469,7 @@ class MoveProblem:
                 continue
             return None, profile, info, w, failure
 
-    def _correct_model(self, move: Move, w: np.ndarray) -> bool:
+    def _correct_model(self, move: Move) -> bool:
         """If the move's exact arrival (model of record, `dynamics.propagation`) is above the
         firing tolerance at the NLP's fire time, take the NLP's modes from the emitted move's
         path and move its model correction by what is left between the two; -> whether it did
