@@ -58,6 +58,7 @@ from dynamics.kinematics import ik_all
 from dynamics.propagation import motion_vibration
 from dynamics.response import impact_end_state, target_modes
 from dynamics.robot import RobotModel, paper_robot
+from planner.band import Band
 from planner.motion import OcpBackend, ToppraBackend, plan_move
 from planner.motion.move import arrival_from_state
 from planner.motion.request import MoveRequest
@@ -131,6 +132,7 @@ def hole_moves(robot: RobotModel, n_moves: int = 200, seed: int = 20240613):
 
 METHODS = (
     ("ocp", lambda: OcpBackend()),
+    ("ocp_robust", lambda: OcpBackend()),  # its requests carry ROBUST_BAND
     ("toppra", lambda: ToppraBackend()),
     ("ruckig_wait", lambda: RuckigBackend()),
     ("zvd", lambda: ZvdBackend()),
@@ -142,6 +144,9 @@ METHODS = (
 )
 PEERS = (("a", "ruckig_wait"), ("b1", "zvd"), ("b2", "zvd_mean"), ("b3", "zvd_two"),
          ("b4", "ei"), ("b5", "ei_mean"), ("c", "ruckig_jerk"))
+# the robust OCP's band: every stiffness within +-10.25 %, i.e. natural frequencies within the
+# +-5 % the moves are scored under (its models: `Band.ocp_models`), zeta 0.015-0.03
+ROBUST_BAND = Band(stiffness_rel=1.05**2 - 1)
 ROBUST_PEERS = ("zvd", "zvd_mean", "zvd_two", "ei", "ei_mean", "ruckig_jerk")
 # model errors the emitted moves are scored under (the motion fixed): natural frequency
 # error (every stiffness scaled by (1 + e)^2) and damping ratio
@@ -184,9 +189,13 @@ def run(n_moves: int, seed: int, repeat: int = 1, ringing: int = 0):
     requests = [MoveRequest(robot, q0, q1,
                             current_state=ringing_state(robot, q0) if cls == "ringing" else None)
                 for cls, q0, q1 in moves]
+    _, band_k = ROBUST_BAND.ocp_models(robot)
+    robust = [replace(r, band=ROBUST_BAND, band_states=np.array(
+        [ringing_state(replace(robot, stiffness=k), r.current_q) for k in band_k])
+        if m[0] == "ringing" else None) for r, m in zip(requests, moves, strict=True)]
     rows = {name: [] for name in backends}
     for name, backend in backends.items():  # one method at a time over every move
-        for req in requests:
+        for req in (robust if name == "ocp_robust" else requests):
             walls = []
             for _ in range(repeat):  # the backends are deterministic: same move each time
                 t0 = time.perf_counter()
@@ -203,8 +212,10 @@ def robustness(moves, rows) -> None:
     planned in (the motion fixed), per class of move."""
     robot = paper_robot()
     classes = np.array([m[0] for m in moves])
-    for cls in ("all", *sorted(set(classes))):
-        sel = np.ones(len(moves), bool) if cls == "all" else classes == cls
+    for cls in ("all", "holes", *sorted(set(classes))):
+        # "holes": the moves from rest (every class but ringing), the acceptance's 200
+        sel = (np.ones(len(moves), bool) if cls == "all" else classes != "ringing"
+               if cls == "holes" else classes == cls)
         print(f"robustness ({cls}, {sel.sum()} moves): median ready-to-fire [s] per model")
         head = "  ".join(f"{_err_name(e, z):>9}" for e, z in ERRORS)
         print(f"  {'method':<12} {head}")
@@ -220,11 +231,20 @@ def robustness(moves, rows) -> None:
         for j, (e, z) in enumerate(ERRORS):
             best = min(ROBUST_PEERS, key=lambda n, j=j: table[n][j])
             print(f"  ocp / best robust peer ({best}) at {_err_name(e, z)}: "
-                  f"{table['ocp'][j] / table[best][j]:.3f}")
+                  f"{table['ocp'][j] / table[best][j]:.3f}; ocp_robust / it: "
+                  f"{table['ocp_robust'][j] / table[best][j]:.3f}")
 
 
 def _err_name(e: float, z) -> str:
     return f"zeta {z:g}" if z is not None else ("nominal" if e == 0 else f"f {e:+.0%}")
+
+
+def _statuses(rows) -> dict:
+    out: dict = {}
+    for r in rows:
+        key = r[4].split(" (")[0].split(";")[0]
+        out[key] = out.get(key, 0) + 1
+    return out
 
 
 def report(moves, source, stats, rows, repeat: int = 1) -> None:
@@ -246,11 +266,12 @@ def report(moves, source, stats, rows, repeat: int = 1) -> None:
     print(f"ocp median solve time: {o[3] * 1e3:.2f} ms per move (wall, Python); "
           f"90th percentile {np.percentile(stats['ocp'][:, 3], 90) * 1e3:.2f} ms, "
           f"max {stats['ocp'][:, 3].max() * 1e3:.2f} ms")
-    statuses = {}
-    for r in rows["ocp"]:
-        key = r[4].split(" (")[0].split(";")[0]
-        statuses[key] = statuses.get(key, 0) + 1
+    statuses = _statuses(rows["ocp"])
     print("ocp statuses: " + ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())))
+    rob = stats["ocp_robust"][:, 3]
+    print(f"ocp_robust median solve time: {np.median(rob) * 1e3:.2f} ms, 90th percentile "
+          f"{np.percentile(rob, 90) * 1e3:.2f} ms; statuses: " + ", ".join(
+              f"{k} {v}" for k, v in sorted(_statuses(rows["ocp_robust"]).items())))
     classes = np.array([m[0] for m in moves])
     for cls, _ in CLASSES:
         sel = classes == cls

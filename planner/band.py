@@ -14,8 +14,9 @@ blows. Two firing rules:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from itertools import product
+from typing import ClassVar
 
 import numpy as np
 
@@ -36,6 +37,8 @@ class Band:
     stiffness_rel: float | tuple[float, float, float] = 0.05
     zeta_min: float = 0.015
     zeta_max: float = 0.03
+    OCP_CORNERS: ClassVar[tuple[int, ...]] = (1, 8)  # `ocp_models` among `corners`
+    OCP_MODELS: ClassVar[int] = len(OCP_CORNERS)
 
     def __post_init__(self):
         rel = np.asarray(self.stiffness_rel, dtype=float)
@@ -67,6 +70,28 @@ class Band:
         zetas = [zeta] + [self.zeta_min] * 8 + [self.zeta_max] * 8
         return np.array(zetas), np.vstack([robot.stiffness, stiff, stiff])
 
+    def ocp_models(self, robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
+        """The models a robust OCP bounds the arrival residual in besides the nominal one, at
+        the band's lowest damping (the slowest decay, the largest ringing): every stiffness at
+        its low end, and every one at its high end, i.e. `corners` 1 and 8: (zetas (2,),
+        stiffnesses (2, 3)). Both move every natural frequency the most, so the phase of
+        each mode's cancellation is bounded at the band's edges; the firing rule checks all
+        16 corners and the nominal model, bench/robust.py draws models inside the band. All
+        8 stiffness corners tried: 3x the solve time (1.4 s median over 40 moves of
+        bench/ready_to_fire.py) for no shorter ready-to-fire at +-5 % (0.37 s against 0.34 s).
+        """
+        zetas, stiff = self.corners(robot, self.zeta_min)
+        pick = list(self.ocp_indices)
+        return zetas[pick], stiff[pick]
+
+    @property
+    def ocp_indices(self) -> tuple[int, ...]:
+        """Where `ocp_models` sit among `corners` (index 0 there is the nominal model)."""
+        return self.OCP_CORNERS
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
     def draws(self, robot: RobotModel, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """n models drawn uniformly from the band: (zetas (n,), stiffnesses (n, 3))."""
         rng = np.random.default_rng(seed)
@@ -82,11 +107,14 @@ class Replay:
     envelope_at_fire : (holes, K) [m] -- tip envelope at each hole's first blow
     settle_s : (holes,) [s] -- the waits the replay used (given, or gated)
     cycle_s : float [s] -- the plan's cycle with those waits
+    departures : (holes, K, 6) [rad, rad/s] -- the state each model departs hole k's leg in
+        (the leg that arrives at hole k)
     """
 
     envelope_at_fire: np.ndarray
     settle_s: np.ndarray
     cycle_s: float
+    departures: np.ndarray | None = None
 
 
 def _target_models(robot, q, zetas, stiffnesses) -> list[TargetModes]:
@@ -118,8 +146,10 @@ def replay(robot: RobotModel, moves, configs, directions, gun, zetas, stiffnesse
     x = np.zeros((n_models, 6))
     env = np.zeros((n_holes, n_models))
     waits = np.zeros(n_holes)
+    departures = np.zeros((n_holes, n_models, 6))
     cycle = 0.0
     for h, move in enumerate(moves[:n_holes]):
+        departures[h] = x
         x = final_states_over_models(robot, zetas, stiffnesses, move.profile, x)
         cycle += move.duration
         tms = _target_models(robot, configs[h], zetas, stiffnesses)
@@ -147,4 +177,4 @@ def replay(robot: RobotModel, moves, configs, directions, gun, zetas, stiffnesse
             x[i] = np.r_[tms[i].shapes @ eta, tms[i].shapes @ eta_d] + ringing[h, i]
     for move in moves[n_holes:]:
         cycle += move.duration
-    return Replay(env, waits, cycle)
+    return Replay(env, waits, cycle, departures)

@@ -277,9 +277,16 @@ def plan(
     ringing = blow_ringing(robot, seq, configs, gun)
     starts = [np.zeros(6)] + (list(ringing) if opts.cancel_ringing else
                               [np.zeros(6)] * len(ringing))
+    # robust: the OCP bounds each arrival in the band's models too, each leg departing from
+    # that model's own ringing of the blows
+    band = opts.robust if (opts.robust is not None and opts.timing == "ocp"
+                           and opts.cancel_ringing) else None
+    band_starts = _band_ringing(robot, seq, configs, gun, band, len(path) - 1)
     requests = [
-        MoveRequest(robot, a, b, request.limits, move_opts, current_state=x0)
-        for a, b, x0 in zip(path[:-1], path[1:], starts[: len(path) - 1], strict=True)
+        MoveRequest(robot, a, b, request.limits, move_opts, current_state=x0, band=band,
+                    band_states=xb)
+        for a, b, x0, xb in zip(path[:-1], path[1:], starts[: len(path) - 1], band_starts,
+                                strict=True)
     ]
     work.check_moves([r.distance for r in requests], request.limits,
                      len(seq) * gun.duration_s, request.budget)
@@ -288,7 +295,8 @@ def plan(
         targets = target_modes_batch(robot, np.array([m.request.target_q for m in moves]))
         chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
         replanned = 0
-        for _ in range(REPLAN_ROUNDS if opts.cancel_ringing and opts.timing == "ocp" else 0):
+        for _ in range(REPLAN_ROUNDS if opts.cancel_ringing and opts.timing == "ocp"
+                       and band is None else 0):
             # legs whose true departure state makes the arm wait longer than planned
             late = [k for k, a in enumerate(chain.arrivals[: len(seq)])
                     if chain.settle_s[k] > moves[k].settle_time(opts.settle_tolerance_m)
@@ -303,9 +311,24 @@ def plan(
             chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
         if opts.robust is not None:  # fire when the band's worst case is below tolerance
             zetas, stiff = opts.robust.corners(robot, gun.damping_ratio)
-            worst = replay(robot, moves, np.array(configs),
-                           np.array([v.push_direction for v in seq]), gun, zetas, stiff,
+            dirs = np.array([v.push_direction for v in seq])
+            worst = replay(robot, moves, np.array(configs), dirs, gun, zetas, stiff,
                            opts.settle_tolerance_m)
+            for _ in range(REPLAN_ROUNDS if band is not None else 0):
+                # robust legs whose true departure states make the band wait longer
+                late = [k for k in range(len(seq)) if worst.settle_s[k] > moves[k].info.get(
+                    "band_wait_s", math.inf) + REPLAN_ABOVE_S]
+                if not late or time.monotonic() > deadline:
+                    break
+                pick = [0, *band.ocp_indices]
+                again = _moves([replace(moves[k].request, current_state=worst.departures[k, 0],
+                                        band_states=worst.departures[k, pick[1:]])
+                                for k in late], opts.timing, deadline, lambda _f: None)
+                for k, m in zip(late, again, strict=True):
+                    moves[k] = m
+                replanned += len(late)
+                worst = replay(robot, moves, np.array(configs), dirs, gun, zetas, stiff,
+                               opts.settle_tolerance_m)
             chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m,
                                   waits=worst.settle_s)
     except InfeasibleMotionError as exc:
@@ -367,10 +390,24 @@ def blow_ringing(robot, seq, configs, gun) -> np.ndarray:
     return np.hstack([d, dd])
 
 
+def _band_ringing(robot, seq, configs, gun, band, n_legs) -> list:
+    """Per leg, the departure state in each of the band's OCP models (`Band.ocp_models`):
+    the ringing of the blows at the hole it leaves, from an arrival at rest, (m, 6); None
+    per leg without a band."""
+    if band is None:
+        return [None] * n_legs
+    zetas, stiff = band.ocp_models(robot)
+    per_model = [blow_ringing(replace(robot, stiffness=k), seq, configs,
+                              replace(gun, damping_ratio=float(z)))
+                 for z, k in zip(zetas, stiff, strict=True)]
+    states = np.stack(per_model, axis=1) if seq else np.zeros((0, len(zetas), 6))
+    out = [np.zeros((len(zetas), 6))] + list(states)
+    return out[:n_legs]
+
+
 def replace_state(request: MoveRequest, state) -> MoveRequest:
     """The same move from another departure state (6,)."""
-    return MoveRequest(request.robot, request.current_q, request.target_q, request.limits,
-                       request.options, current_state=state)
+    return replace(request, current_state=state)
 
 
 @dataclass(frozen=True)

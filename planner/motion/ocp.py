@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from dynamics.errors import RivetplanError
 from dynamics.robot import RobotModel
@@ -49,6 +49,7 @@ from planner.motion.ocp_problem import (  # noqa: F401 -- re-exported for caller
 )
 from planner.motion.request import MoveRequest
 from planner.motion.ruckig_backend import RuckigBackend, ruckig_profile
+from planner.motion.shaping import ZvdBackend
 
 logger = logging.getLogger(__name__)
 
@@ -64,6 +65,12 @@ class OcpBackend:
     ipopt : tuple of (name, value) -- IPOPT options over the defaults of `ocp_model.build`
     retry_ipopt : tuple of (name, value) -- the options of a second try when IPOPT fails
         (the exact Hessian of the torque rows), before falling back to ruckig
+    robust_ipopt : tuple of (name, value) -- options added for a robust move (a band's
+        models): their residual rows are nearly parallel, and IPOPT's adaptive barrier with
+        the probing oracle converges where the monotone one crawls (bench/ready_to_fire.py's
+        ocp_robust: 2 of 20 jumps fall back with it, 5 with the monotone barrier)
+    robust_fallback : the robust move's fallback: ZVD on modes 1 and 2 (input shaping is
+        robust by construction), where a nominal move falls back to ruckig
     """
 
     n_intervals: int = 16
@@ -72,7 +79,10 @@ class OcpBackend:
     name: str = "ocp"
     ipopt: tuple = ()
     retry_ipopt: tuple = (("exact_torque_hessian", True),)
+    robust_ipopt: tuple = (("ipopt.mu_strategy", "adaptive"), ("ipopt.mu_oracle", "probing"),
+                           ("ipopt.max_iter", 500))
     fallback: RuckigBackend = field(default_factory=RuckigBackend)
+    robust_fallback: ZvdBackend = field(default_factory=lambda: ZvdBackend(kind="zvd_two"))
 
     def prepare(self, robot: RobotModel) -> None:
         """Build (or fetch) every NLP variant for this robot now, e.g. in a worker's
@@ -92,26 +102,30 @@ class OcpBackend:
                                   lim.acceleration, lim.jerk)
         except ValueError as exc:
             raise infeasible(request, self.name, f"warm start: {exc}") from exc
-        problem = MoveProblem(self, request, warm)
+        robust = request.band is not None
+        problem = MoveProblem(replace(self, ipopt=self.ipopt + self.robust_ipopt) if robust
+                              else self, request, warm)
         gap = problem.warm_start_gap()
         if gap is not None:
             try:
-                return finish(request, warm, self.name, "warm_start_optimal", started,
-                              {"objective_gap": gap}, problem.tm)
+                return problem.band_info(finish(request, warm, self.name, "warm_start_optimal",
+                                                started, {"objective_gap": gap}, problem.tm))
             except RivetplanError:
                 pass  # e.g. ruckig breaks a torque limit: solve the OCP
         try:
             return problem.solve_lazy_torque(started)
         except RivetplanError as exc:
             reason = exc.message
-        move = self.fallback.plan(request)
-        logger.warning("ocp fell back to ruckig: %s; request %s", reason, request.to_json())
-        return Move(
+        fallback = self.robust_fallback if robust else self.fallback
+        move = fallback.plan(request)
+        logger.warning("ocp fell back to %s: %s; request %s", fallback.name, reason,
+                       request.to_json())
+        return problem.band_info(Move(
             request=move.request,
             profile=move.profile,
-            backend="ruckig",
-            status=f"ocp_fallback ({reason}); ruckig {move.status}",
+            backend=fallback.name,
+            status=f"ocp_fallback ({reason}); {fallback.name} {move.status}",
             residual=move.residual,
             solve_time_s=time.perf_counter() - started,
             info={**move.info, "ocp_failure": reason},
-        )
+        ))

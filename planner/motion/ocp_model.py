@@ -139,19 +139,34 @@ class OcpLayout:
     def lifted(self) -> bool:
         return self.x.stop > self.x.start
 
+    @property
+    def models(self) -> int:
+        """How many models the residual bound holds in (the nominal one, then a band's)."""
+        return (self.z.stop - self.z.start) // 6
+
 
 def _slices(sizes) -> list[slice]:
     ends = np.cumsum(sizes)
     return [slice(int(e - s), int(e)) for s, e in zip(sizes, ends, strict=True)]
 
 
-def layout(n: int, velocity: bool, torque: bool, linear: bool = False) -> OcpLayout:
+def layout(n: int, velocity: bool, torque: bool, linear: bool = False,
+           models: int = 1) -> OcpLayout:
     lifted = torque and not linear
     n_a, n_x = 3 * (n - 1), (6 * (n - 1) if lifted else 0)
-    _, a, z, slack, wait, x = _slices([1, n_a, 6, 1, 1, n_x])
+    _, a, z, slack, wait, x = _slices([1, n_a, 6 * models, 1, 1, n_x])
     n_vel = 0 if not velocity else (3 if lifted else 6) * (n - 1)
-    groups = _slices([6 * n, 6, 6, 1, n_x, n_vel, 3 * (2 * n - 1) if torque else 0])
-    return OcpLayout(n, 9 + n_a + n_x, groups[-1].stop, a, z, slack, wait, x, *groups)
+    groups = _slices([6 * n, 6, 6 * models, models, n_x, n_vel,
+                      3 * (2 * n - 1) if torque else 0])
+    return OcpLayout(n, 3 + 6 * models + n_a + n_x, groups[-1].stop, a, z, slack, wait, x,
+                     *groups)
+
+
+def model_params(n: int) -> int:
+    """Parameters of each model of a band beyond the nominal one (robust OCP): omega at the
+    target (3), |J phi_i| at the target (3), zeta (1), z_init (6), z_offset (6), then its
+    per-interval modes (PIECE_PARAMS n)."""
+    return 19 + PIECE_PARAMS * n
 
 
 @dataclass
@@ -159,7 +174,8 @@ class OcpModel:
     """A built solver and its companions (not picklable: rebuilt per process).
 
     solver : ca.Function -- nlpsol('ipopt'); inputs x0, p, lbx, ubx, lbg, ubg
-    residual : ca.Function -- (w, p) -> (tip amplitude [m], energy [J]) as the NLP sees them
+    residual : ca.Function -- (w, p) -> (tip amplitude [m] per model (models,), energy [J])
+        as the NLP sees them
     lay : OcpLayout; build_s : float, [s]
     """
 
@@ -192,6 +208,32 @@ def _interval_transition(xr, xi, h):
     return ex, (h * (phi1[0] - phi2[0]), h * (phi1[1] - phi2[1])), (h * phi2[0], h * phi2[1])
 
 
+def _arrival_state(pieces, omega, zeta, z_init, acc, h_phys, f_scale, n):
+    """The NLP's modal state at arrival (in the target's modes, over z_ref) of one model: per
+    mode (Re z_i, Im z_i), propagated interval by interval from z_init (`ocp_modes`)."""
+    zs = [(z_init[2 * i], z_init[2 * i + 1]) for i in range(3)]
+    root = ca.sqrt(1 - zeta**2)
+    for k in range(n):
+        om_k = pieces[0:3, k]
+        part_k = ca.reshape(pieces[3:12, k], 3, 3).T
+        remap_k = ca.reshape(pieces[12:21, k], 3, 3).T
+        f0 = -(part_k @ acc[k].T) * f_scale
+        f1 = -(part_k @ acc[k + 1].T) * f_scale
+        etas, eta_ds = [], []
+        for i in range(3):
+            sig_i, wd_i = zeta * om_k[i], om_k[i] * root
+            ex, alpha, beta = _interval_transition(-sig_i * h_phys, wd_i * h_phys, h_phys)
+            zr = ex[0] * zs[i][0] - ex[1] * zs[i][1] + alpha[0] * f0[i] + beta[0] * f1[i]
+            zi = ex[0] * zs[i][1] + ex[1] * zs[i][0] + alpha[1] * f0[i] + beta[1] * f1[i]
+            eta = zi / wd_i
+            etas.append(eta)
+            eta_ds.append(zr - sig_i * eta)
+        eta_v, eta_dv = remap_k @ ca.vertcat(*etas), remap_k @ ca.vertcat(*eta_ds)
+        nxt = pieces[0:3, k + 1] if k + 1 < n else omega
+        zs = [(eta_dv[i] + zeta * nxt[i] * eta_v[i], nxt[i] * root * eta_v[i]) for i in range(3)]
+    return zs
+
+
 def _torque_function(robot: RobotModel):
     """tau(q, qd, qdd) as SX: the CasADi Lagrangian at q1 = 0 when the torque does not depend
     on q1 (joint 1 about the gravity axis), else at the full pose."""
@@ -219,17 +261,20 @@ def torque_points(n: int) -> np.ndarray:
 
 def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
           ipopt_options: dict | None = None, exact_torque_hessian: bool = False,
-          linear_torque: bool = False) -> OcpModel:
+          linear_torque: bool = False, n_models: int = 1) -> OcpModel:
     """Build the parametric NLP (module docstring) for `robot` with `n` intervals; `velocity`
     and `torque` include those constraint groups. With `linear_torque` the torque rows are
     M_j qdd_j + b_j at the `torque_points`, M_j (3, 3) and b_j (3,) parameters appended to p
-    (12 per point, row-major M then b): the dynamics linearised about a previous iterate."""
+    (12 per point, row-major M then b): the dynamics linearised about a previous iterate.
+    With `n_models` > 1 the residual bound holds in n_models - 1 further models too (a band's,
+    `model_params` each, before the linearised rows), each with its own Z and bound row."""
     started = time.perf_counter()
     linear = torque and linear_torque
-    lay = layout(n, velocity, torque, linear)
+    lay = layout(n, velocity, torque, linear, n_models)
     w = ca.SX.sym("w", lay.n_w)
     n_lin = 12 * (2 * n - 1) if linear else 0
-    p = ca.SX.sym("p", N_PARAMS + PIECE_PARAMS * n + n_lin)
+    n_band = (n_models - 1) * model_params(n)
+    p = ca.SX.sym("p", N_PARAMS + PIECE_PARAMS * n + n_band + n_lin)
     ps = {k: p[s] for k, s in param_slices().items()}
     t_s = w[0]
     h = t_s / n
@@ -247,50 +292,44 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
     )
 
     # modal state at arrival: interval by interval with the modes of the pose the arm is at
-    # (`ocp_modes`: omega_k, P_k, R_k per interval), from the departure state z_init
-    zeta, omega, z_ref = ps["zeta"], ps["omega"], ps["z_ref"]
-    sigma = zeta * omega
-    wd = omega * ca.sqrt(1 - zeta**2)
+    # (`ocp_modes`: omega_k, P_k, R_k per interval), from the departure state z_init; in the
+    # nominal model, then in each further model of a band (robust OCP: the bound holds in all)
     h_phys = h * ps["t_ref"]
-    f_scale = ps["scale"] / ps["t_ref"] ** 2 / z_ref
-    pieces = ca.reshape(p[N_PARAMS : N_PARAMS + PIECE_PARAMS * n], PIECE_PARAMS, n)
-    zs = [(ps["z_init"][2 * i], ps["z_init"][2 * i + 1]) for i in range(3)]
-    root = ca.sqrt(1 - zeta**2)
-    for k in range(n):
-        om_k = pieces[0:3, k]
-        part_k = ca.reshape(pieces[3:12, k], 3, 3).T
-        remap_k = ca.reshape(pieces[12:21, k], 3, 3).T
-        f0 = -(part_k @ acc[k].T) * f_scale
-        f1 = -(part_k @ acc[k + 1].T) * f_scale
-        etas, eta_ds = [], []
-        for i in range(3):
-            sig_i, wd_i = zeta * om_k[i], om_k[i] * root
-            ex, alpha, beta = _interval_transition(-sig_i * h_phys, wd_i * h_phys, h_phys)
-            zr = ex[0] * zs[i][0] - ex[1] * zs[i][1] + alpha[0] * f0[i] + beta[0] * f1[i]
-            zi = ex[0] * zs[i][1] + ex[1] * zs[i][0] + alpha[1] * f0[i] + beta[1] * f1[i]
-            eta = zi / wd_i
-            etas.append(eta)
-            eta_ds.append(zr - sig_i * eta)
-        eta_v, eta_dv = remap_k @ ca.vertcat(*etas), remap_k @ ca.vertcat(*eta_ds)
-        nxt = pieces[0:3, k + 1] if k + 1 < n else omega
-        zs = [(eta_dv[i] + zeta * nxt[i] * eta_v[i], nxt[i] * root * eta_v[i]) for i in range(3)]
-    z_rows, tip, energy = [], 0, 0
-    for i in range(3):
-        zr = zs[i][0] + ps["z_offset"][2 * i]
-        zi = zs[i][1] + ps["z_offset"][2 * i + 1]
-        zw_r, zw_i = w[lay.z.start + 2 * i], w[lay.z.start + 2 * i + 1]
-        z_rows += [zw_r - zr, zw_i - zi]
-        zr_phys, zi_phys = zw_r * z_ref, zw_i * z_ref
-        # at the first blow, the wait after arrival later: each mode decays by e^{-sigma tau}
-        decay = ca.exp(-sigma[i] * w[lay.wait.start] * ps["t_ref"])
-        tip += ps["mode_tip"][i] * decay * ca.sqrt(
-            (zr_phys**2 + zi_phys**2) / wd[i] ** 2 + ps["eps"][i] ** 2
-        )
-        eta = zi_phys / wd[i]
-        eta_d = (-sigma[i] * zi_phys + wd[i] * zr_phys) / wd[i]
-        energy += 0.5 * decay**2 * (eta_d**2 + omega[i] ** 2 * eta**2)
-    g_modal = ca.vertcat(*z_rows)
+    f_scale = ps["scale"] / ps["t_ref"] ** 2 / ps["z_ref"]
+    at = N_PARAMS + PIECE_PARAMS * n
+    models = [(ps["omega"], ps["mode_tip"], ps["zeta"], ps["z_init"], ps["z_offset"],
+               p[N_PARAMS:at])]
+    for _ in range(n_models - 1):
+        blk = p[at : at + model_params(n)]
+        models.append((blk[0:3], blk[3:6], blk[6], blk[7:13], blk[13:19], blk[19:]))
+        at += model_params(n)
+    z_rows, tips, energy = [], [], 0
     slack = w[lay.slack.start]
+    for m, (omega, mode_tip, zeta, z_init, z_offset, piece_p) in enumerate(models):
+        zs = _arrival_state(ca.reshape(piece_p, PIECE_PARAMS, n), omega, zeta, z_init, acc,
+                            h_phys, f_scale, n)
+        sigma = zeta * omega
+        wd = omega * ca.sqrt(1 - zeta**2)
+        tip = 0
+        for i in range(3):
+            zr = zs[i][0] + z_offset[2 * i]
+            zi = zs[i][1] + z_offset[2 * i + 1]
+            zw_r = w[lay.z.start + 6 * m + 2 * i]
+            zw_i = w[lay.z.start + 6 * m + 2 * i + 1]
+            z_rows += [zw_r - zr, zw_i - zi]
+            zr_phys, zi_phys = zw_r * ps["z_ref"], zw_i * ps["z_ref"]
+            # at the first blow, the wait after arrival later: each mode decays by e^{-sigma tau}
+            decay = ca.exp(-sigma[i] * w[lay.wait.start] * ps["t_ref"])
+            tip += mode_tip[i] * decay * ca.sqrt(
+                (zr_phys**2 + zi_phys**2) / wd[i] ** 2 + ps["eps"][i] ** 2
+            )
+            if m == 0:  # the energy term: the nominal model's
+                eta = zi_phys / wd[i]
+                eta_d = (-sigma[i] * zi_phys + wd[i] * zr_phys) / wd[i]
+                energy += 0.5 * decay**2 * (eta_d**2 + omega[i] ** 2 * eta**2)
+        tips.append(tip)
+    g_modal = ca.vertcat(*z_rows)
+    tip = ca.vertcat(*tips)
     g_res = tip / ps["tol"] - slack
 
     groups = [g_jerk, g_end, g_modal, g_res]
@@ -313,7 +352,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
             cum = cum + acc[k]
         groups.append(ca.vertcat(*rows))
     if linear:
-        lin = ca.reshape(p[N_PARAMS + PIECE_PARAMS * n :], 12, 2 * n - 1)  # M_j, then b_j
+        lin = ca.reshape(p[N_PARAMS + PIECE_PARAMS * n + n_band :], 12, 2 * n - 1)  # M_j, then b_j
         points = [acc[k] for k in range(1, n)] + [(acc[k] + acc[k + 1]) / 2 for k in range(n)]
         rows = []
         for j, a_p in enumerate(points):
@@ -382,8 +421,9 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
     solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": objective, "g": g}, opts)
     residual = ca.Function("residual", [w, p], [tip, energy])
     model = OcpModel(solver, residual, lay, time.perf_counter() - started)
-    logger.info("built the OCP (N = %d, velocity %s, torque %s: %d variables, %d constraints) "
-                "in %.2f s", n, velocity, torque, lay.n_w, lay.n_g, model.build_s)
+    logger.info("built the OCP (N = %d, velocity %s, torque %s, %d models: %d variables, %d "
+                "constraints) in %.2f s", n, velocity, torque, n_models, lay.n_w, lay.n_g,
+                model.build_s)
     return model
 
 

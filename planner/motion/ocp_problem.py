@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -17,6 +18,13 @@ from dynamics.errors import InfeasibleMotionError, LimitViolation
 from dynamics.rigid_body import casadi_dynamics
 from dynamics.robot import RobotModel
 from planner.motion import ocp_model, ocp_modes
+from planner.motion.band_models import (
+    arrival_states,
+    move_models,
+    path_modes_over,
+    worst_envelope,
+    worst_wait,
+)
 from planner.motion.base import finish, infeasible
 from planner.motion.move import Move, Profile, fast_target_modes, residual_of
 from planner.motion.request import MoveRequest
@@ -77,19 +85,21 @@ TORQUE_MODES = ("none", "linear", "exact")
 
 
 def get_model(robot: RobotModel, n: int, velocity: bool, torque: str,
-              ipopt: tuple = ()) -> ocp_model.OcpModel:
+              ipopt: tuple = (), models: int = 1) -> ocp_model.OcpModel:
     """The cached NLP for this robot's rigid-body dynamics, grid size, constraint groups and
     IPOPT options (built on first use in each process). torque: "none", "linear" (the torque
     rows linearised about an iterate, parameters) or "exact" (the CasADi dynamics, lifted
     knot states). The pseudo-option "exact_torque_hessian" gives the exact variant the
-    torque rows' curvature in its Hessian."""
-    key = (_dynamics_key(robot), n, velocity, torque, ipopt)
+    torque rows' curvature in its Hessian. models > 1: the robust variant (the residual
+    bounded in models - 1 further models, `ocp_model.build`)."""
+    key = (_dynamics_key(robot), n, velocity, torque, ipopt, models)
     model = _MODELS.get(key)
     if model is None:
         opts = dict(ipopt)
         exact = bool(opts.pop("exact_torque_hessian", False))
         model = _MODELS[key] = ocp_model.build(
-            robot, n, velocity, torque != "none", opts, exact, linear_torque=torque == "linear"
+            robot, n, velocity, torque != "none", opts, exact, linear_torque=torque == "linear",
+            n_models=models,
         )
     return model
 
@@ -155,38 +165,58 @@ class MoveProblem:
             z_init=np.zeros(6),
             z_offset=np.zeros(6),
         )
-        # the modes along the path: ruckig's, until the OCP has a move of its own
-        self.params = np.concatenate([self.params, np.zeros(ocp_modes.PIECE_PARAMS * self.n)])
-        self.set_path(warm)
+        # the models the residual is bounded in: the nominal one, then a band's (robust)
+        self.models = move_models(request, self.tm)
+        blocks = [np.zeros(ocp_modes.PIECE_PARAMS * self.n)]  # the modes along the path
+        for m in range(1, self.models.count):
+            blk = np.zeros(ocp_model.model_params(self.n))
+            tm_m = self.models.targets[m]
+            blk[0:3], blk[3:6], blk[6] = tm_m.omega, tm_m.mode_tip, self.models.zetas[m]
+            blocks.append(blk)
+        self.params = np.concatenate([self.params, *blocks])
+        self._states: tuple | None = None  # (profile, exact arrival states (K, 6))
+        self.set_path(warm)  # ruckig's path, until the OCP has a move of its own
 
     def set_path(self, profile: Profile) -> None:
         """Take the NLP's modes along the path from `profile` (and the departure state in the
-        first interval's modes)."""
-        robot = self.request.robot
-        pieces = ocp_modes.piece_params(ocp_modes.path_modes(robot, profile, self.n), self.tm)
-        self.params[self._pieces] = pieces
-        self.params[ocp_model.param_slices()["z_init"]] = _pairs(self.departure_z() / self.z_ref)
+        first interval's modes), in every model."""
+        frac = (np.arange(self.n) + 0.5) / self.n
+        q_mid = profile.evaluate(frac * profile.duration)[0]
+        paths = path_modes_over(self.request.robot, q_mid, self.models.stiffnesses)
+        for m, modes in enumerate(paths):
+            pieces, z_init, _ = self._slices(m)
+            self.params[pieces] = ocp_modes.piece_params(modes, self.models.targets[m])
+            self.params[z_init] = _pairs(self.departure_z(m) / self.z_ref)
+
+    def _slices(self, m: int) -> tuple[slice, slice, slice]:
+        """Where model m's per-interval modes, departure state and correction sit in params."""
+        n_p = ocp_modes.PIECE_PARAMS * self.n
+        if m == 0:
+            sl = ocp_model.param_slices()
+            return (slice(ocp_model.N_PARAMS, ocp_model.N_PARAMS + n_p), sl["z_init"],
+                    sl["z_offset"])
+        at = ocp_model.N_PARAMS + n_p + (m - 1) * ocp_model.model_params(self.n)
+        return slice(at + 19, at + 19 + n_p), slice(at + 7, at + 13), slice(at + 13, at + 19)
 
     @property
     def _pieces(self) -> slice:
-        return slice(ocp_model.N_PARAMS, ocp_model.N_PARAMS + ocp_modes.PIECE_PARAMS * self.n)
+        return self._slices(0)[0]
 
-    def departure_z(self) -> np.ndarray:
-        """The departure state (d, d') in the first interval's modes as the NLP's z = eta'
-        + sigma eta + i w_d eta, complex (3,)."""
-        x0 = self.request.current_state
-        om, part, _ = ocp_modes.unpack(self.params[self._pieces], self.n)
-        return ocp_modes.to_z(om[0], self.request.options.zeta, part[0] @ x0[:3],
-                              part[0] @ x0[3:])
+    def departure_z(self, m: int = 0) -> np.ndarray:
+        """Model m's departure state (d, d') in the first interval's modes as the NLP's
+        z = eta' + sigma eta + i w_d eta, complex (3,)."""
+        x0 = self.models.states[m]
+        om, part, _ = ocp_modes.unpack(self.params[self._slices(m)[0]], self.n)
+        return ocp_modes.to_z(om[0], self.models.zetas[m], part[0] @ x0[:3], part[0] @ x0[3:])
 
-    def offset_z(self) -> np.ndarray:
-        """The model correction d of the arrival state, complex (3,) (physical)."""
-        v = self.params[ocp_model.param_slices()["z_offset"]] * self.z_ref
+    def offset_z(self, m: int = 0) -> np.ndarray:
+        """Model m's correction d of the arrival state, complex (3,) (physical)."""
+        v = self.params[self._slices(m)[2]] * self.z_ref
         return v[0::2] + 1j * v[1::2]
 
-    def modal_map(self, t_scaled):
-        """The arrival state's dependence on the knot accelerations for move times T~ (K,):
-        (G complex (K, 3 (N-1), 3): per unit a~ (row-major), and the part that does not
+    def modal_map(self, t_scaled, m: int = 0):
+        """Model m's arrival state's dependence on the knot accelerations for move times T~
+        (K,): (G complex (K, 3 (N-1), 3): per unit a~ (row-major), and the part that does not
         depend on them, complex (K, 3): the departure state carried along, plus the
         correction)."""
         n = self.n
@@ -196,11 +226,11 @@ class MoveProblem:
         idx = np.arange(b)
         acc[idx, 1 + idx // 3, idx % 3] = 1.0 / self.a_scale
         z0 = np.zeros((b + 1, 3), dtype=complex)
-        z0[-1] = self.departure_z()
-        out = ocp_modes.propagate_pieces(self.params[self._pieces], self.tm.omega,
-                                         self.request.options.zeta, t_scaled / n * self.t_ref,
-                                         acc, z0)
-        return out[:, :-1, :], out[:, -1, :] + self.offset_z()
+        z0[-1] = self.departure_z(m)
+        out = ocp_modes.propagate_pieces(self.params[self._slices(m)[0]],
+                                         self.models.targets[m].omega, self.models.zetas[m],
+                                         t_scaled / n * self.t_ref, acc, z0)
+        return out[:, :-1, :], out[:, -1, :] + self.offset_z(m)
 
     def warm_start_gap(self) -> float | None:
         """Relative objective gap of ruckig's move if it satisfies the residual bound, and that
@@ -209,6 +239,11 @@ class MoveProblem:
         res = residual_of(self.request, self.warm, self.tm)
         if res.tip_amplitude > opt.residual_fraction * opt.settle_tolerance_m:
             return None
+        if self.models.count > 1:  # robust: below the bound in every model
+            states = arrival_states(self.models, self.request.robot, self.warm)
+            if worst_envelope(self.models, states, 0.0) > (
+                    opt.residual_fraction * opt.settle_tolerance_m):
+                return None
         jerk_int = float(np.sum(np.diff(self.warm.knots)[:, None]
                                 * (self.warm.jerk / self.request.limits.jerk) ** 2))
         extra = opt.vibration_weight_s * res.energy / self.e_tol + opt.jerk_weight * jerk_int
@@ -249,25 +284,29 @@ class MoveProblem:
 
     # -- warm start ---------------------------------------------------------------------------
     def _constraints(self, t_scaled: np.ndarray):
-        """The linear equalities of an exact, residual-free arrival (at rest, on target, z = 0)
-        for each fixed T~ of t_scaled (K,): matrices (K, 12, 3 (N-1)) over a~ (row-major) and
-        the right-hand sides (K, 12)."""
-        n, k = self.n, t_scaled.size
+        """The linear equalities of an exact, residual-free arrival (at rest, on target, z = 0
+        in every model) for each fixed T~ of t_scaled (K,): matrices (K, 6 + 6 M, 3 (N-1))
+        over a~ (row-major), the right-hand sides (K, 6 + 6 M) and each model's `modal_map`, M
+        models. Rows: the arrival
+        (6), modes 1 and 2 of every model (4 M), then the top mode of every model (2 M)."""
+        n, k, n_m = self.n, t_scaled.size, self.models.count
         h = t_scaled / n  # (K,)
         m = np.arange(1, n)
-        cmat = np.zeros((k, 12, n - 1, 3))
+        rows = 6 + 6 * n_m
+        cmat = np.zeros((k, rows, n - 1, 3))
         for j in range(3):
             cmat[:, 2 * j, :, j] = 1.0
             cmat[:, 2 * j + 1, :, j] = h[:, None] ** 2 * (n - m)
-        cmat = cmat.reshape(k, 12, 3 * (n - 1))
-        gain, carried = self.modal_map(t_scaled)  # the move's forcing must cancel `carried`
-        for i in range(3):
-            cmat[:, 6 + 2 * i] = gain[:, :, i].real
-            cmat[:, 7 + 2 * i] = gain[:, :, i].imag
-        rhs = np.zeros((k, 12))
+        cmat = cmat.reshape(k, rows, 3 * (n - 1))
+        rhs = np.zeros((k, rows))
         rhs[:, 1:6:2] = self.delta_scaled
-        rhs[:, 6::2], rhs[:, 7::2] = -carried.real, -carried.imag
-        return cmat, rhs
+        maps = [self.modal_map(t_scaled, mi) for mi in range(n_m)]
+        for mi, (gain, carried) in enumerate(maps):  # cancel what each model carries
+            for i in range(3):
+                at = 6 + 4 * mi + 2 * i if i < 2 else 6 + 4 * n_m + 2 * mi
+                cmat[:, at], cmat[:, at + 1] = gain[:, :, i].real, gain[:, :, i].imag
+                rhs[:, at], rhs[:, at + 1] = -carried[:, i].real, -carried[:, i].imag
+        return cmat, rhs, maps
 
     def _ruckig_on_grid(self) -> np.ndarray:
         """ruckig's knot accelerations on the grid, scaled, at T~ = 1: (N - 1, 3)."""
@@ -310,15 +349,15 @@ class MoveProblem:
         # to ring out during the wait (cancelling it may need far more jerk than waiting costs);
         # the start with the earliest estimated first blow T~ + tau~ wins
         opt = self.request.options
-        wd = self.tm.omega * math.sqrt(1 - opt.zeta**2)
+        wd = [t.omega * math.sqrt(1 - z**2)
+              for t, z in zip(self.models.targets, self.models.zetas, strict=True)]
         bound = opt.residual_fraction * opt.settle_tolerance_m
         best = None
         for lo in range(0, grid.size, GUESS_CHUNK):
             part = grid[lo : lo + GUESS_CHUNK]
-            cmat_all, rhs_all = self._constraints(part)
-            gain, carried = self.modal_map(part)
+            cmat_all, rhs_all, maps = self._constraints(part)
             a0 = base.ravel()[None, :] / part[:, None] ** 2  # (K, 3(n-1))
-            for rows in (12, 10):
+            for rows in (6 + 6 * self.models.count, 6 + 4 * self.models.count):
                 cmat, rhs = cmat_all[:, :rows], rhs_all[:, :rows]
                 cq = cmat @ qinv  # (K, rows, 3(n-1))
                 gram = cq @ np.swapaxes(cmat, 1, 2)
@@ -331,8 +370,11 @@ class MoveProblem:
                 acc = np.abs(full) / (self.request.limits.acceleration * self.a_scale)
                 worst = np.maximum(jerk.max(axis=(1, 2)), acc.max(axis=(1, 2)))
                 for k in np.flatnonzero(worst <= START_SLACK):
-                    z = carried[k] + a[k] @ gain[k]
-                    wait = self._wait(np.abs(z) / wd, bound) if math.isfinite(bound) else 0.0
+                    wait = 0.0
+                    for m, (gain, carried) in enumerate(maps):
+                        z = carried[k] + a[k] @ gain[k]
+                        if math.isfinite(bound):
+                            wait = max(wait, self._wait(np.abs(z) / wd[m], bound, m))
                     if best is None or part[k] + wait < best[0]:
                         best = (float(part[k] + wait), float(part[k]), a[k].reshape(n - 1, 3))
             if best is not None:
@@ -348,14 +390,19 @@ class MoveProblem:
                  ) -> np.ndarray:
         """w for T~ and a~ (N - 1, 3): the arrival modal state and, if lifted, the knot
         states follow."""
-        z = self._arrival_z(t_scaled, a) / self.z_ref
         opt = self.request.options
-        amp = np.abs(z * self.z_ref) / (self.tm.omega * math.sqrt(1 - opt.zeta**2))
         frac = opt.residual_fraction
-        wait = self._wait(amp, frac * opt.settle_tolerance_m) if math.isfinite(frac) else 0.0
-        decay = np.exp(-opt.zeta * self.tm.omega * wait * self.t_ref)
-        over = float(self.tm.mode_tip @ (amp * decay)) / opt.settle_tolerance_m
+        zs = [self._arrival_z(t_scaled, a, m) for m in range(self.models.count)]
+        amps = [np.abs(z) / (t.omega * math.sqrt(1 - zeta**2))
+                for z, t, zeta in zip(zs, self.models.targets, self.models.zetas, strict=True)]
+        wait = (max(self._wait(amp, frac * opt.settle_tolerance_m, m)
+                    for m, amp in enumerate(amps)) if math.isfinite(frac) else 0.0)
+        over = 0.0
+        for amp, t, zeta in zip(amps, self.models.targets, self.models.zetas, strict=True):
+            decay = np.exp(-zeta * t.omega * wait * self.t_ref)
+            over = max(over, float(t.mode_tip @ (amp * decay)) / opt.settle_tolerance_m)
         slack = max(0.0, over - frac) if math.isfinite(frac) else 0.0
+        z = np.concatenate(zs) / self.z_ref
         parts = [[t_scaled], a.ravel(), np.stack([z.real, z.imag], -1).ravel(), [slack],
                  [wait]]
         if lay.lifted:
@@ -367,25 +414,26 @@ class MoveProblem:
             parts.append(np.hstack([pos, vel]).ravel())
         return np.concatenate(parts)
 
-    def _wait(self, amp: np.ndarray, bound_m: float) -> float:
-        """tau~: the (scaled) wait until modal amplitudes amp (3,) decay below bound_m [m] at
-        the tip, capped at the NLP's bound on tau~."""
-        sigma = self.request.options.zeta * self.tm.omega
+    def _wait(self, amp: np.ndarray, bound_m: float, m: int = 0) -> float:
+        """tau~: the (scaled) wait until model m's modal amplitudes amp (3,) decay below
+        bound_m [m] at the tip, capped at the NLP's bound on tau~."""
+        tm = self.models.targets[m]
+        sigma = self.models.zetas[m] * tm.omega
         top = self.t_max / self.t_ref if self.request.options.zeta > 0 else 0.0
         grid = np.linspace(0.0, top, 65)
-        env = (self.tm.mode_tip * amp * np.exp(-np.outer(grid * self.t_ref, sigma))).sum(1)
+        env = (tm.mode_tip * amp * np.exp(-np.outer(grid * self.t_ref, sigma))).sum(1)
         ok = np.flatnonzero(env <= bound_m)
         return float(grid[ok[0]]) if ok.size else top
 
-    def _arrival_z(self, t_scaled: float, a: np.ndarray) -> np.ndarray:
-        """The NLP's arrival state z, complex (3,), for T~ and a~ (N - 1, 3)."""
+    def _arrival_z(self, t_scaled: float, a: np.ndarray, m: int = 0) -> np.ndarray:
+        """Model m's arrival state z in the NLP, complex (3,), for T~ and a~ (N - 1, 3)."""
         acc = np.zeros((1, self.n + 1, 3))
         acc[0, 1:-1] = np.asarray(a, dtype=float) / self.a_scale
-        z = ocp_modes.propagate_pieces(self.params[self._pieces], self.tm.omega,
-                                       self.request.options.zeta,
+        z = ocp_modes.propagate_pieces(self.params[self._slices(m)[0]],
+                                       self.models.targets[m].omega, self.models.zetas[m],
                                        [t_scaled / self.n * self.t_ref], acc,
-                                       self.departure_z()[None])
-        return z[0, 0] + self.offset_z()
+                                       self.departure_z(m)[None])
+        return z[0, 0] + self.offset_z(m)
 
     # -- solving ------------------------------------------------------------------------------
     def solve(self, torque: str, w0: np.ndarray | None = None, t_min: float = 1.0,
@@ -393,7 +441,9 @@ class MoveProblem:
         """One IPOPT solve -> (profile, info, w); raises InfeasibleMotionError on failure.
         Without w0 the warm start is `initial_guess(t_min)`; `lin` are the linearised torque
         rows' parameters (torque "linear")."""
-        model = get_model(self.request.robot, self.n, self.velocity, torque, self.backend.ipopt)
+        k = self.models.count
+        model = get_model(self.request.robot, self.n, self.velocity, torque, self.backend.ipopt,
+                          k)
         params = self.params if lin is None else np.concatenate([self.params, lin])
         lay = model.lay
         lbx, ubx, lbg, ubg = self.bounds(lay)
@@ -402,7 +452,7 @@ class MoveProblem:
             w0, start_t = self.initial_guess(lay, t_min)
         retried = False
         for opts in (self.backend.ipopt, self.backend.ipopt + self.backend.retry_ipopt):
-            solver = get_model(self.request.robot, self.n, self.velocity, torque, opts).solver
+            solver = get_model(self.request.robot, self.n, self.velocity, torque, opts, k).solver
             sol = solver(x0=w0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             stats = solver.stats()
             status = stats.get("return_status", "unknown")
@@ -415,7 +465,8 @@ class MoveProblem:
             raise infeasible(self.request, self.backend.name, f"IPOPT: {status}",
                              iterations=stats.get("iter_count"), torque=torque)
         w = np.asarray(sol["x"]).ravel()
-        tip_nlp, energy_nlp = (float(v) for v in model.residual(w, params))
+        tips, energy = model.residual(w, params)
+        tip_nlp, energy_nlp = float(np.max(tips.full())), float(energy)
         t_scaled = float(w[0])
         h = t_scaled * self.t_ref / self.n
         qdd = np.vstack([np.zeros(3), w[lay.a].reshape(self.n - 1, 3) / self.a_scale,
@@ -460,7 +511,7 @@ class MoveProblem:
                     extra = {**extra, "model_rounds": rounds}
                     w0 = w
                     continue
-                return move, profile, info, w, None
+                return self.band_info(move), profile, info, w, None
             kinds = {v.kind for v in failure.report.violations}
             if "velocity" in kinds and not self.velocity:
                 self.velocity = True
@@ -469,16 +520,29 @@ class MoveProblem:
                 continue
             return None, profile, info, w, failure
 
+    def exact_states(self, move: Move) -> np.ndarray:
+        """(d, d') at arrival in every model (K, 6) under the model of record (cached per
+        profile); the nominal one is the move's own residual state."""
+        if self._states is None or self._states[0] is not move.profile:
+            if self.models.count == 1:
+                states = move.residual.state[None]
+            else:
+                states = arrival_states(self.models, self.request.robot, move.profile)
+            self._states = (move.profile, states)
+        return self._states[1]
+
     def _correct_model(self, move: Move) -> bool:
         """If the move's exact arrival (model of record, `dynamics.propagation`) is above the
-        firing tolerance at the NLP's fire time, take the NLP's modes from the emitted move's
-        path and move its model correction by what is left between the two; -> whether it did
-        (then the caller solves again)."""
+        firing tolerance at the NLP's fire time in any model, take the NLP's modes from the
+        emitted move's path and move each model's correction by what is left between the
+        two; -> whether it did (then the caller solves again)."""
         opt = self.request.options
         bound = opt.residual_fraction * opt.settle_tolerance_m
         wait = move.info.get("wait_nlp_s", 0.0)
+        states = self.exact_states(move)
         # the bound sits below the firing tolerance: that margin absorbs small model errors
-        if not math.isfinite(bound) or move.residual.envelope(wait) <= opt.settle_tolerance_m:
+        if not math.isfinite(bound) or (
+                worst_envelope(self.models, states, wait) <= opt.settle_tolerance_m):
             return False
         tip_nlp = move.info.get("residual_tip_nlp_m", 0.0)
         if tip_nlp > bound * (1 + SMOOTHING):
@@ -489,15 +553,24 @@ class MoveProblem:
         if a.shape != (self.n - 1, 3):
             return False
         self.set_path(prof)  # the NLP's modes along the move it now has
-        model = self._arrival_z(t_scaled, a)
-        x = move.residual.state
-        p = self.tm.participation
-        eta, eta_d = p @ x[:3], p @ x[3:]
-        wd = self.tm.omega * math.sqrt(1 - opt.zeta**2)
-        exact = eta_d + opt.zeta * self.tm.omega * eta + 1j * wd * eta
-        sl = ocp_model.param_slices()["z_offset"]
-        self.params[sl] += _pairs(exact - model) / self.z_ref
+        for m in range(self.models.count):
+            model = self._arrival_z(t_scaled, a, m)
+            tm, zeta, x = self.models.targets[m], self.models.zetas[m], states[m]
+            p = tm.participation
+            eta, eta_d = p @ x[:3], p @ x[3:]
+            exact = ocp_modes.to_z(tm.omega, zeta, eta, eta_d)
+            self.params[self._slices(m)[2]] += _pairs(exact - model) / self.z_ref
         return True
+
+    def band_info(self, move: Move) -> Move:
+        """A robust move with the wait until the worst of its models is below the tolerance
+        (exact arrivals) in its info as band_wait_s [s]; other moves as they are."""
+        if self.models.count == 1:
+            return move
+        wait = worst_wait(self.models, self.exact_states(move),
+                          self.request.options.settle_tolerance_m)
+        return replace(move, info={**move.info, "band_wait_s": wait,
+                                   "band_models": self.models.count})
 
     def solve_lazy_torque(self, started: float) -> Move:
         """Torque and joint range, lazily (each stage only when the validator asks for it):
@@ -557,7 +630,8 @@ class MoveProblem:
         info0["linear_rounds"] = rounds
         if w0 is not None:
             a = w0[1 : 1 + 3 * (self.n - 1)].reshape(self.n - 1, 3)
-            lay = get_model(req.robot, self.n, self.velocity, "exact", self.backend.ipopt).lay
+            lay = get_model(req.robot, self.n, self.velocity, "exact", self.backend.ipopt,
+                            self.models.count).lay
             w0 = self.assemble(lay, float(w0[0]), a)
         for attempt in range(MARGIN_RETRIES + 1):
             self.set_torque_margin(margin)

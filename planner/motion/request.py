@@ -17,6 +17,7 @@ import numpy as np
 from dynamics.errors import InvalidParameterError
 from dynamics.impact import Gun
 from dynamics.robot import N_DOF, Limits, RobotModel
+from planner.band import Band
 
 DEFAULT_TOLERANCE_M = 5e-5  # [m] residual tip amplitude below which the gun may fire
 DEFAULT_ZETA = Gun().damping_ratio
@@ -105,6 +106,11 @@ class MoveRequest:
     current_state : ndarray, shape (6,), [rad, rad/s] -- the joints' deflection and its rate
         (d, d') at departure: the ringing the arm starts in (default none). The rigid motion
         is rest to rest; the vibration is carried (MODEL.md).
+    band : planner.band.Band or None -- robust: the OCP bounds the arrival residual in the
+        band's models too (`Band.ocp_models`), and `Move.info["band_wait_s"]` is the wait
+        until the worst of them is below the tolerance
+    band_states : ndarray, shape (m, 6) -- the departure state in each of those m models
+        (the ringing of the blows differs between them; default current_state in each)
     """
 
     robot: RobotModel
@@ -113,6 +119,8 @@ class MoveRequest:
     limits: Limits | None = None
     options: MoveOptions = field(default_factory=MoveOptions)
     current_state: np.ndarray | None = None
+    band: Band | None = None
+    band_states: np.ndarray | None = None
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -120,6 +128,22 @@ class MoveRequest:
         set_(self, "target_q", _pose(self.target_q, "target_q"))
         state = np.zeros(2 * N_DOF) if self.current_state is None else self.current_state
         set_(self, "current_state", _vector(state, "current_state", 2 * N_DOF))
+        if isinstance(self.band, dict):
+            set_(self, "band", Band(**self.band))
+        if self.band is not None and not isinstance(self.band, Band):
+            raise InvalidParameterError("band must be a Band or None", [{"field": "band"}])
+        if self.band is None:
+            set_(self, "band_states", None)
+        else:
+            m = Band.OCP_MODELS
+            states = (np.tile(self.current_state, (m, 1)) if self.band_states is None
+                      else np.array(self.band_states, dtype=float))
+            if states.shape != (m, 2 * N_DOF) or not np.all(np.isfinite(states)):
+                raise InvalidParameterError(
+                    f"band_states must be finite with shape ({m}, {2 * N_DOF}), got "
+                    f"{states.shape}", [{"field": "band_states"}])
+            states.setflags(write=False)
+            set_(self, "band_states", states)
         if self.limits is None:
             set_(self, "limits", self.robot.limits)
         if not isinstance(self.limits, Limits):
@@ -153,6 +177,8 @@ class MoveRequest:
             "limits": self.limits.to_dict(),
             "options": self.options.to_dict(),
             "current_state": self.current_state.tolist(),
+            **({} if self.band is None else {"band": self.band.to_dict(),
+                                            "band_states": self.band_states.tolist()}),
         }
 
     def to_json(self) -> str:
@@ -173,6 +199,8 @@ class MoveRequest:
                 limits=Limits(**data["limits"]),
                 options=MoveOptions(**options),
                 current_state=data.get("current_state"),
+                band=data.get("band"),
+                band_states=data.get("band_states"),
             )
         except (KeyError, TypeError) as exc:
             raise InvalidParameterError(

@@ -116,3 +116,41 @@ def test_replay_reproduces_the_plan_and_robust_plans_fire_below_every_corner():
             assert own.cycle_s == pytest.approx(res.summary.cycle_time_s, rel=1e-12)
     assert np.all(results["robust"].envelope_at_fire <= TOL * (1 + 1e-6))
     assert np.any(results["nominal"].envelope_at_fire > TOL)
+
+
+def test_robust_moves_bound_the_residual_in_the_band_models_and_beat_nominal_off_model():
+    """A robust move (a band covering +-5 % natural frequency) from each band model's own
+    ringing: at its band_wait_s scipy's model of record puts every one of its models below
+    the tolerance, and under the band-edge models its ready-to-fire time is shorter than the
+    nominal OCP's (whose cancellation has the wrong phase there)."""
+    from dynamics.response import residual_from_state, target_modes  # noqa: PLC0415
+    from planner.band import Band  # noqa: PLC0415
+
+    band = Band(stiffness_rel=1.05**2 - 1)
+    zetas, stiff = band.ocp_models(ROBOT)
+    e = Gun().push_direction()
+    robust_ready, nominal_ready = [], []
+    for req in _ringing_requests(4, seed=11):
+        def ringing(k, q=req.current_q):
+            d, dd = impact_end_state(replace(ROBOT, stiffness=k), q[None], Gun(), e)
+            return np.r_[d[0], dd[0]]
+
+        req = replace(req, current_state=ringing(ROBOT.stiffness), band=band,
+                      band_states=np.array([ringing(k) for k in stiff]))
+        rob = plan_move(req, "ocp")
+        nom = plan_move(replace(req, band=None), "ocp")
+        assert rob.info["band_models"] == 3
+        models = [(req.options.zeta, ROBOT.stiffness, req.current_state)] + list(
+            zip(zetas, stiff, req.band_states, strict=True))
+        for i, (z, k, x0) in enumerate(models):
+            tm = target_modes(replace(ROBOT, stiffness=k), req.target_q)
+            for move, out in ((rob, robust_ready), (nom, nominal_ready)):
+                x = rk_motion_vibration(ROBOT, float(z), move.profile, x0, stiffness=k,
+                                        rtol=1e-9, atol=1e-14)
+                arr = residual_from_state(tm, float(z), tm.participation @ x[:3],
+                                          tm.participation @ x[3:])
+                if move is rob:  # scipy against the piecewise-frozen model: ~1 %
+                    assert float(arr.envelope(rob.info["band_wait_s"])) <= TOL * 1.02
+                if i > 0:
+                    out.append(move.duration + arr.settle_time(TOL))
+    assert np.median(robust_ready) < np.median(nominal_ready)
