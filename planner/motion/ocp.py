@@ -37,6 +37,7 @@ from dataclasses import dataclass, field, replace
 from dynamics.errors import RivetplanError
 from dynamics.robot import RobotModel
 from planner.motion.base import begin, finish, infeasible
+from planner.motion.fire_lp import fire_sooner
 from planner.motion.move import Move
 from planner.motion.ocp_problem import (  # noqa: F401 -- re-exported for callers and tests
     _MODELS,
@@ -69,6 +70,8 @@ class OcpBackend:
         models): their residual rows are nearly parallel, and IPOPT's adaptive barrier with
         the probing oracle converges where the monotone one crawls (bench/ready_to_fire.py's
         ocp_robust: 2 of 20 jumps fall back with it, 5 with the monotone barrier)
+    fire_lp : bool -- a move that waits for a ringing is refined on a finer grid by linear
+        programming when that fires sooner (`fire_lp`)
     robust_fallback : the robust move's fallback: ZVD on modes 1 and 2 (input shaping is
         robust by construction), where a nominal move falls back to ruckig
     """
@@ -81,6 +84,7 @@ class OcpBackend:
     retry_ipopt: tuple = (("exact_torque_hessian", True),)
     robust_ipopt: tuple = (("ipopt.mu_strategy", "adaptive"), ("ipopt.mu_oracle", "probing"),
                            ("ipopt.max_iter", 500))
+    fire_lp: bool = True
     fallback: RuckigBackend = field(default_factory=RuckigBackend)
     robust_fallback: ZvdBackend = field(default_factory=lambda: ZvdBackend(kind="zvd_two"))
 
@@ -113,7 +117,8 @@ class OcpBackend:
             except RivetplanError:
                 pass  # e.g. ruckig breaks a torque limit: solve the OCP
         try:
-            return problem.solve_lazy_torque(started)
+            move = problem.solve_lazy_torque(started)
+            return fire_sooner(self, move, started) if self.fire_lp and not robust else move
         except RivetplanError as exc:
             reason = exc.message
         fallback = self.robust_fallback if robust else self.fallback

@@ -154,3 +154,31 @@ def test_robust_moves_bound_the_residual_in_the_band_models_and_beat_nominal_off
                 if i > 0:
                     out.append(move.duration + arr.settle_time(TOL))
     assert np.median(robust_ready) < np.median(nominal_ready)
+
+
+def test_the_fine_lp_move_fires_sooner_and_below_the_tolerance_under_scipy():
+    """On the flat example's legs (mode 3 rung up near the blows' second harmonic) the OCP
+    waits; its finer LP move fires sooner, holds the limits (the validator passed it), and
+    at its fire time scipy's model of record is below the tolerance."""
+    from planner.motion import OcpBackend  # noqa: PLC0415
+    from planner.trajectory import MoveSegment  # noqa: PLC0415
+
+    pattern = read_pattern("examples/flat_panel.json")
+    res = plan(PlanRequest.for_robot(ROBOT, replace(pattern, holes=pattern.holes[:20])), ROBOT)
+    segs = [s for s in res.trajectory.segments if isinstance(s, MoveSegment)]
+    coarse_b, fine_b = OcpBackend(fire_lp=False), OcpBackend()
+    gains = []
+    for seg in segs[1:len(res.holes)]:
+        req = replace(seg.move.request, current_state=seg.departure_state)
+        coarse, fine = plan_move(req, coarse_b), plan_move(req, fine_b)
+        assert fine.ready_time(TOL) <= coarse.ready_time(TOL) + 1e-12
+        if fine.status != "optimal_fine":
+            continue
+        gains.append(coarse.ready_time(TOL) - fine.ready_time(TOL))
+        x = rk_motion_vibration(ROBOT, req.options.zeta, fine.profile, req.current_state,
+                                rtol=1e-9, atol=1e-14)
+        tm = pose_modes(ROBOT, req.target_q)
+        amp = float(tip_envelope(tm, req.options.zeta, x)[0])
+        assert amp == pytest.approx(fine.residual.tip_amplitude, rel=0.02, abs=1e-6)
+        assert fine.residual.envelope(fine.settle_time(TOL)) <= TOL * (1 + 1e-6)
+    assert len(gains) >= 3 and np.median(gains) > 0.02

@@ -80,6 +80,22 @@ def test_request_json_round_trips_bit_for_bit():
     assert back.robot.same_dynamics(ROBOT)
 
 
+def test_robust_request_json_round_trips_with_its_band_and_states():
+    from planner.band import Band  # noqa: PLC0415
+
+    states = np.arange(12.0).reshape(2, 6) / 7
+    req = MoveRequest(ROBOT, Q0, Q1, band=Band((0.05, 0.1, 1 / 3), 0.01, 0.04),
+                      band_states=states)
+    back = MoveRequest.from_json(req.to_json())
+    assert back.to_json() == req.to_json()
+    assert back.band == req.band and np.array_equal(back.band_states, states)
+    # no band states given: every model departs in current_state
+    plain = MoveRequest(ROBOT, Q0, Q1, current_state=np.ones(6), band=Band())
+    assert np.array_equal(plain.band_states, np.ones((2, 6)))
+    with pytest.raises(InvalidParameterError, match=r"band_states must be finite"):
+        MoveRequest(ROBOT, Q0, Q1, band=Band(), band_states=np.zeros((3, 6)))
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [

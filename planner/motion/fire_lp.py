@@ -1,0 +1,225 @@
+"""Fire sooner: a finer move, by linear programming, for an OCP move that waits for a ringing.
+
+A mode near the blow rate's harmonics (mode 3 on the flat example, ~60 Hz) rings up during the
+blows, and cancelling it needs jerk that switches within a quarter of its period: the NLP's 16
+intervals of a 0.15 s move are 9 ms long against a 17 ms period, so the OCP waits the mode out
+instead. `bench/fire_bound.py` measured what a finer grid allows: on the flat example's first
+12 legs any move of 48 intervals could fire 27 % sooner (T + tau) than the 16-interval OCP,
+which is within 4 % of the best 16-interval move; the NLP itself does not get there with
+more intervals (32 or 48: slower ready times, 8-20x the solve time, measured).
+
+At a fixed move time T the arrival modal state z is linear in the knot accelerations, and the
+residual tip amplitude a fixed wait tau after arrival, sum_i c_i e^{-sigma_i tau} |z_i| / w_di,
+is convex in them: with |z| bounded by 16 of its projections, "the least such amplitude of any
+move within the jerk, acceleration and velocity limits, at rest on target at T" is a linear
+program (HiGHS). Over a coarse grid of T (from ruckig's time up to the OCP's T + tau), then a
+fine one around the best, each LP solved at the weights of the wait the last one needed (twice
+on the fine grid); the move with the earliest
+first blow under the model of record (`residual_of`, the modes following q(t)) is kept if it
+passes the validator and fires sooner than the OCP's move. Torque is not in the LP: a move the
+validator refuses for torque is dropped (the OCP's stands).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import replace
+
+import numpy as np
+from scipy.optimize import linprog
+
+from dynamics.errors import LimitViolation
+from planner.motion.base import finish
+from planner.motion.move import Move, Profile, residual_of
+from planner.motion.ruckig_backend import ruckig_profile
+
+logger = logging.getLogger(__name__)
+
+FINE_INTERVALS = 48  # the LP's grid (bench/fire_bound.py: 32 within 5 % of 48 ~ 96; 16 far behind)
+T_STEP = 0.04  # [x ruckig's time] the fine grid of move times
+COARSE = 3  # the coarse grid's step, in fine steps
+FINE = 1  # fine steps either side of the coarse grid's best
+DIRECTIONS = 16  # projections bounding each |z_i| (conservative by 1 - cos(pi / 16) = 2 %)
+TORQUE_MARGIN = 0.03  # the LP's linearised torque rows sit this far (relative) inside
+MIN_WAIT_S = 0.02  # [s] below this wait the LPs' cost outweighs what they could save
+PASSES = 2  # LPs per move time (each at the weights of the wait the last one needed)
+
+
+def _lp_matrices(problem, t_scaled: float, lin=None):
+    """The LP's constraint rows over x = (a~ (3 (n-1),), t_i (3,)) at T~: inequalities (A, b)
+    for the jerk, velocity and modal projections (and, with `lin`, the torque linearised
+    about a previous move: `MoveProblem.linearization`), equalities for the arrival."""
+    n = problem.n
+    nv = 3 * (n - 1)
+    h = t_scaled / n
+    gain, carried = problem.modal_map(np.array([t_scaled]))
+    gain, carried = gain[0], carried[0]  # (nv, 3), (3,) complex
+    rows, rhs = [], []
+    diff = np.zeros((n, n - 1))  # a_{k+1} - a_k with a_0 = a_n = 0
+    diff[np.arange(n - 1), np.arange(n - 1)] = 1.0
+    diff[np.arange(1, n), np.arange(n - 1)] = -1.0
+    for j in range(3):
+        d = np.zeros((n, nv + 3))
+        d[:, j:nv:3] = diff
+        lim = problem.kappa[j] * h
+        rows += [d, -d]
+        rhs += [np.full(n, lim), np.full(n, lim)]
+    # velocity at the knots, qd~_k = h (S_{k-1} + a_k / 2), where the limit can be reached
+    v = problem.request.limits.velocity * problem.t_ref / problem.scale
+    cum = np.tril(np.ones((n - 1, n - 1)), -1) + 0.5 * np.eye(n - 1)
+    for j in range(3 if problem.velocity else 0):
+        vel = np.zeros((n - 1, nv + 3))
+        vel[:, j:nv:3] = h * cum
+        rows += [vel, -vel]
+        rhs += [np.full(n - 1, v[j]), np.full(n - 1, v[j])]
+    u = np.exp(-2j * np.pi * np.arange(DIRECTIONS) / DIRECTIONS)
+    cos = math.cos(math.pi / DIRECTIONS)
+    for i in range(3):  # Re(u z_i) <= t_i cos(pi / 16) for every u: |z_i| <= t_i
+        proj = np.zeros((DIRECTIONS, nv + 3))
+        proj[:, :nv] = (u[:, None] * gain[None, :, i]).real
+        proj[:, nv + i] = -cos
+        rows.append(proj)
+        rhs.append(-(u * carried[i]).real)
+    if lin is not None:  # tau_j = M_j qdd_j + b_j at the knots and midpoints, within the margin
+        blk = lin.reshape(2 * n - 1, 12)
+        cap = problem.request.limits.torque * (1.0 - TORQUE_MARGIN)
+        pick = np.zeros((2 * n - 1, n - 1))  # a~ at the points (knots 1..n-1, midpoints)
+        pick[np.arange(n - 1), np.arange(n - 1)] = 1.0
+        mid = np.zeros((n, n - 1))
+        mid[np.arange(n - 1), np.arange(n - 1)] = 0.5
+        mid[np.arange(1, n), np.arange(n - 1)] += 0.5
+        pick[n - 1 :] = mid
+        to_qdd = problem.scale / problem.t_ref**2
+        for j in range(3):
+            tau = np.zeros((2 * n - 1, nv + 3))
+            for c in range(3):  # row j of M_j times qdd
+                tau[:, c:nv:3] = blk[:, 3 * j + c][:, None] * pick * to_qdd
+            rows += [tau, -tau]
+            rhs += [cap[j] - blk[:, 9 + j], cap[j] + blk[:, 9 + j]]
+    m = np.arange(1, n)
+    eq = np.zeros((6, nv + 3))
+    for j in range(3):
+        eq[2 * j, j:nv:3] = 1.0
+        eq[2 * j + 1, j:nv:3] = h**2 * (n - m)
+    beq = np.zeros(6)
+    beq[1::2] = problem.delta_scaled
+    return np.vstack(rows), np.concatenate(rhs), eq, beq
+
+
+def _solve(problem, t_scaled: float, weights: np.ndarray, cache: dict, lin=None):
+    """Knot accelerations a~ (n-1, 3) minimising sum_i weights_i |z_i| at T~, or None (the
+    LP's rows per T~ in cache)."""
+    nv = 3 * (problem.n - 1)
+    if t_scaled not in cache:
+        cache[t_scaled] = _lp_matrices(problem, t_scaled, lin)
+    a_ub, b_ub, a_eq, b_eq = cache[t_scaled]
+    a_max = problem.request.limits.acceleration * problem.a_scale
+    bounds = [(-a_max[k % 3], a_max[k % 3]) for k in range(nv)] + [(0, None)] * 3
+    cost = np.r_[np.zeros(nv), weights]
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds,
+                  method="highs")
+    return res.x[:nv].reshape(problem.n - 1, 3) if res.status == 0 else None
+
+
+def _profile(problem, t_scaled: float, a: np.ndarray) -> Profile:
+    from planner.motion.ocp_problem import integrate, project_terminal  # noqa: PLC0415
+
+    h = t_scaled * problem.t_ref / problem.n
+    qdd = np.vstack([np.zeros(3), a / problem.a_scale, np.zeros(3)])
+    jerk = project_terminal(np.diff(qdd, axis=0) / h, h, problem.request.distance)
+    return integrate(problem.q0, jerk, h)
+
+
+def _correct(problem, t_scaled: float, prof: Profile, state) -> None:
+    """Take the LP's modes along `prof` and correct its arrival model by what is left against
+    the exact arrival state (6,) of that move (as the NLP's model rounds do)."""
+    from planner.motion import ocp_model  # noqa: PLC0415
+    from planner.motion.ocp_modes import to_z  # noqa: PLC0415
+    from planner.motion.ocp_problem import _pairs  # noqa: PLC0415
+
+    a = prof.qdd[1:-1] * problem.a_scale
+    problem.set_path(prof)
+    model = problem._arrival_z(t_scaled, a)
+    tm, zeta = problem.tm, problem.request.options.zeta
+    p = tm.participation
+    exact = to_z(tm.omega, zeta, p @ state[:3], p @ state[3:])
+    problem.params[ocp_model.param_slices()["z_offset"]] += _pairs(exact - model) / problem.z_ref
+
+
+def fire_sooner(backend, move: Move, started: float) -> Move:
+    """`move` (an OCP move that waits before its first blow), or a finer LP move that fires
+    sooner under the model of record and holds every limit (module docstring)."""
+    from planner.motion.ocp_problem import MoveProblem  # noqa: PLC0415 -- no import cycle
+
+    req = move.request
+    tol = req.options.settle_tolerance_m
+    wait0 = move.settle_time(tol)
+    if not (MIN_WAIT_S < wait0 < math.inf) or req.band is not None:
+        return move
+    lim = req.limits
+    warm = ruckig_profile(req.current_q, req.target_q, lim.velocity, lim.acceleration,
+                          lim.jerk)
+    problem = MoveProblem(replace(backend, n_intervals=FINE_INTERVALS), req, warm)
+    tm, zeta = problem.tm, req.options.zeta
+    wd = tm.omega * math.sqrt(1 - zeta**2)
+    sigma = zeta * tm.omega
+    fire0 = move.duration + wait0
+    found: list = []
+    rows: dict = {}
+
+    lin = None
+
+    def fire_at(t_scaled: float, passes: int) -> float:
+        """The earliest first blow [s] of the LP's moves at T~ (inf if none)."""
+        wait, out = 0.0, math.inf
+        for _ in range(passes):
+            a = _solve(problem, t_scaled, tm.mode_tip * np.exp(-sigma * wait) / wd, rows, lin)
+            if a is None:
+                break
+            prof = _profile(problem, t_scaled, a)
+            wait = residual_of(req, prof, tm).settle_time(tol)
+            found.append((prof.duration + wait, t_scaled, prof))
+            out = min(out, prof.duration + wait)
+        return out
+
+    # coarse over the move times that could fire sooner, then fine around the best
+    top = fire0 / problem.t_ref
+    coarse = np.arange(1.0 + T_STEP, top, COARSE * T_STEP)
+    fires = [fire_at(float(t), 1) for t in coarse]
+    if coarse.size and np.isfinite(min(fires)):
+        t_best = float(coarse[int(np.argmin(fires))])
+        for t in t_best + T_STEP * np.arange(-FINE, FINE + 1):
+            if 1.0 < t < top:
+                fire_at(float(t), PASSES)
+    if found:  # one model round: the LP's modes along its best move, corrected to the exact
+        fire, t_best, prof = min(found, key=lambda c: c[0])
+        _correct(problem, t_best, prof, residual_of(req, prof, tm).state)
+        rows.clear()
+        fire_at(t_best, PASSES)
+    # the earliest firing that holds every limit (the validator's word), if sooner; after a
+    # torque violation the LP takes the torque linearised about that move, near its time
+    for stage in ("free", "torque"):
+        torque_hit = None
+        for fire, t_scaled, prof in sorted(found, key=lambda c: c[0])[:3]:
+            if fire >= fire0:
+                break
+            try:
+                return finish(req, prof, move.backend, "optimal_fine", started,
+                              {**move.info, "fine_intervals": FINE_INTERVALS,
+                               "fine_time_ratio": t_scaled, "coarse_fire_s": fire0,
+                               "fine_torque_rows": stage == "torque"}, tm)
+            except LimitViolation as exc:
+                if torque_hit is None and any(v.kind == "torque"
+                                              for v in exc.report.violations):
+                    torque_hit = (t_scaled, prof)
+        if stage == "torque" or torque_hit is None:
+            break
+        t_hit, prof_hit = torque_hit
+        lin = problem.linearization(prof_hit)
+        found.clear()
+        rows.clear()
+        for t in t_hit + T_STEP * np.arange(-FINE, 2 * FINE + 1):
+            if 1.0 < t < top:
+                fire_at(float(t), PASSES)
+    return move
