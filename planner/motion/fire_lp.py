@@ -42,7 +42,7 @@ COARSE = 3  # the coarse grid's step, in fine steps
 FINE = 1  # fine steps either side of the coarse grid's best
 DIRECTIONS = 16  # projections bounding each |z_i| (conservative by 1 - cos(pi / 16) = 2 %)
 TORQUE_MARGIN = 0.03  # the LP's linearised torque rows sit this far (relative) inside
-MIN_WAIT_S = 0.02  # [s] below this wait the LPs' cost outweighs what they could save
+MIN_WAIT_S = 0.05  # [s] below this wait the LPs' cost outweighs what they save (bench/cycle.py)
 PASSES = 2  # LPs per move time (each at the weights of the wait the last one needed)
 
 
