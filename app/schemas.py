@@ -188,9 +188,10 @@ class PlanOptions(_In):
     settle_tolerance_m: float = Field(_OPTIONS.settle_tolerance_m, ge=1e-9, le=1.0,
                                       description="residual tip amplitude at which the gun "
                                                   "fires [m]")
-    robust: RobustBand | None = Field(None, description="an uncertainty band of the arm: each "
-                                      "hole fires when the band's worst case (its corners) is "
-                                      "below the tolerance")
+    robust: RobustBand | None = Field(None, description="an uncertainty band of the arm: the "
+                                      "ocp timing plans every move for the band's edge models "
+                                      "too (the robust OCP), and each hole fires when the "
+                                      "band's worst case (its corners) is below the tolerance")
     cancel_ringing: bool = Field(_OPTIONS.cancel_ringing,
                                  description="each move starts in the ringing the last rivet "
                                              "left and cancels it on the way (ocp); false: "

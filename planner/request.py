@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -49,8 +49,9 @@ class PlanOptions:
         cancels it on the way; False plans every move from rest (the first round's OCP: the
         ringing is then waited out), for comparison
     robust : planner.band.Band or None -- an uncertainty band of the arm's stiffness and
-        damping: each hole fires when the band's worst case (its 16 corners and the nominal
-        model) is below the tolerance
+        damping: with the OCP timing every move bounds its arrival residual in the band's
+        edge models too (`Band.ocp_models`), and each hole fires when the band's worst case
+        (its 16 corners and the nominal model) is below the tolerance
     """
 
     ordering: str = "optimize"
@@ -91,8 +92,7 @@ class PlanOptions:
 
     def to_dict(self) -> dict:
         d = dict(vars(self))
-        d["robust"] = None if self.robust is None else {
-            k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.robust).items()}
+        d["robust"] = None if self.robust is None else self.robust.to_dict()
         return d
 
 

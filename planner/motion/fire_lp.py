@@ -13,11 +13,16 @@ residual tip amplitude a fixed wait tau after arrival, sum_i c_i e^{-sigma_i tau
 is convex in them: with |z| bounded by 16 of its projections, "the least such amplitude of any
 move within the jerk, acceleration and velocity limits, at rest on target at T" is a linear
 program (HiGHS). Over a coarse grid of T (from ruckig's time up to the OCP's T + tau), then a
-fine one around the best, each LP solved at the weights of the wait the last one needed (twice
-on the fine grid); the move with the earliest
-first blow under the model of record (`residual_of`, the modes following q(t)) is kept if it
-passes the validator and fires sooner than the OCP's move. Torque is not in the LP: a move the
-validator refuses for torque is dropped (the OCP's stands).
+fine one around the best, each LP is solved at the weights of the wait the last one needed
+(twice on the fine grid); then the LP's modes are taken along its best move and its arrival
+model corrected to that move's exact arrival (one model round, as the NLP's). The move with
+the earliest first blow under the model of record (`residual_of`, the modes following q(t))
+replaces the OCP's if it fires sooner and passes the validator. Torque enters lazily: after
+the validator refuses a move for torque, the LP takes the torque at the knots and midpoints
+linearised about that move (M(q) qdd + b(q, qd), `MoveProblem.linearization`) and searches
+again near its time. On the flat example (`python bench/cycle.py --patterns flat --methods
+ocp`) this took the cycle from 1.151x to 1.093x the floor and the settling from 10.9 % to
+0.7 % of it; 32 intervals gave 1.103x, 48 without the torque rows 1.100x.
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ from planner.motion.ruckig_backend import ruckig_profile
 
 logger = logging.getLogger(__name__)
 
-FINE_INTERVALS = 48  # the LP's grid (bench/fire_bound.py: 32 within 5 % of 48 ~ 96; 16 far behind)
+FINE_INTERVALS = 48  # the LP's grid (bench/fire_bound.py: 48 ~ 96, 32 5 % behind, 16 far)
 T_STEP = 0.04  # [x ruckig's time] the fine grid of move times
 COARSE = 3  # the coarse grid's step, in fine steps
 FINE = 1  # fine steps either side of the coarse grid's best

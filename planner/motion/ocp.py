@@ -23,6 +23,12 @@ to rounding, and the result goes through the validator. If IPOPT fails (after a 
 other options), or no stage's move holds the limits, the backend falls back to ruckig
 (torque-safe by time scaling) and the move's status says why ("ocp_fallback (...)").
 
+A robust move (`MoveRequest.band`) bounds the residual in the band's edge models too
+(`ocp_model`'s n_models, `band_models`), each from its own departure state, and falls back to
+ZVD on modes 1 and 2 rather than ruckig. A nominal move that still waits over 50 ms for a
+ringing (a mode too fast for the 16 intervals: mode 3 near the blows' second harmonic) is
+refined on a finer grid by linear programming (`fire_lp`) when that fires sooner.
+
 When ruckig's own move already satisfies the residual bound and its objective exceeds the
 smallest possible one (T >= ruckig's time) by less than `skip_gap` of its time, it is optimal to
 within that gap and is returned as is (status "warm_start_optimal").

@@ -61,6 +61,11 @@ x, phi2(x) = (e^x - 1 - x) / x^2 at x = lambda h (series for small |x|), then cr
 next interval's modes through (eta, eta'). It starts from the departure state z_init (the
 ringing the move starts in); d (z_offset) corrects what is left between this model and the
 exact propagation of the emitted move (`ocp_problem`).
+
+Robust (n_models > 1): the same recursion runs in each further model of a band (its own
+per-interval modes, target modes, damping, departure state and correction: `model_params`),
+each with its own Z block and residual row, so the bound holds in every model at the one
+wait tau; the energy term stays the nominal model's.
 """
 
 from __future__ import annotations
