@@ -45,6 +45,7 @@ FINE_INTERVALS = 48  # the LP's grid (bench/fire_bound.py: 48 ~ 96, 32 5 % behin
 T_STEP = 0.04  # [x ruckig's time] the fine grid of move times
 COARSE = 3  # the coarse grid's step, in fine steps
 FINE = 1  # fine steps either side of the coarse grid's best
+COARSE_POINTS = 12  # the most move times on the coarse grid
 DIRECTIONS = 16  # projections bounding each |z_i| (conservative by 1 - cos(pi / 16) = 2 %)
 TORQUE_MARGIN = 0.03  # the LP's linearised torque rows sit this far (relative) inside
 MIN_WAIT_S = 0.05  # [s] below this wait the LPs' cost outweighs what they save (bench/cycle.py)
@@ -190,11 +191,18 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
 
     # coarse over the move times that could fire sooner, then fine around the best
     top = fire0 / problem.t_ref
-    coarse = np.arange(1.0 + T_STEP, top, COARSE * T_STEP)
-    fires = [fire_at(float(t), 1) for t in coarse]
-    if coarse.size and np.isfinite(min(fires)):
-        t_best = float(coarse[int(np.argmin(fires))])
-        for t in t_best + T_STEP * np.arange(-FINE, FINE + 1):
+    # the grids in steps of T_STEP of ruckig's time, or coarser: at most COARSE_POINTS coarse
+    # move times (a 1e-9 rad move has a ruckig time of milliseconds and a wait of 0.1 s)
+    step = max(T_STEP, (top - 1.0) / (COARSE * COARSE_POINTS))
+    coarse, fires = [], []
+    for t in np.arange(1.0 + step, top, COARSE * step):
+        if t * problem.t_ref >= min(fires, default=fire0):
+            break  # a longer move cannot fire sooner
+        coarse.append(float(t))
+        fires.append(fire_at(float(t), 1))
+    if coarse and np.isfinite(min(fires)):
+        t_best = coarse[int(np.argmin(fires))]
+        for t in t_best + step * np.arange(-FINE, FINE + 1):
             if 1.0 < t < top:
                 fire_at(float(t), PASSES)
     if found:  # one model round: the LP's modes along its best move, corrected to the exact
@@ -224,7 +232,7 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
         lin = problem.linearization(prof_hit)
         found.clear()
         rows.clear()
-        for t in t_hit + T_STEP * np.arange(-FINE, 2 * FINE + 1):
+        for t in t_hit + step * np.arange(-FINE, 2 * FINE + 1):
             if 1.0 < t < top:
                 fire_at(float(t), PASSES)
     return move
