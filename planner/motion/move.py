@@ -143,10 +143,11 @@ class Move:
     request : MoveRequest -- the inputs (replayable: `request.to_json()`)
     profile : Profile -- the joint trajectory
     backend : str -- "ruckig", "toppra", "ocp", or a peer ("ruckig_wait", "zvd", "ruckig_jerk")
-    status : str -- how it was made: "optimal", "warm_start_optimal" (OCP: ruckig's move was
-        optimal to within its gap), "time_scaled_for_torque (k = ...)", "shaped",
-        "jerk scale ...", or "ocp_fallback (<why>); ruckig <its status>" (then backend is
-        "ruckig")
+    status : str -- how it was made: "optimal", "optimal_fine" (OCP: refined by the fine LP,
+        `fire_lp`), "warm_start_optimal" (OCP: ruckig's move was optimal to within its gap),
+        "time_scaled_for_torque (k = ...)", "shaped", "jerk scale ...", or
+        "ocp_fallback (<why>); ruckig <its status>" (then backend is "ruckig"; "zvd" for a
+        robust move)
     residual : MotionResponse -- motion-induced vibration at arrival (modes at the target)
     solve_time_s : float, [s] -- wall time the backend spent
     info : dict -- backend details (iterations, objective, the limit margins used...)

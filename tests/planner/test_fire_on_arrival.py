@@ -33,6 +33,19 @@ def _ringing_requests(n, seed):
     return out
 
 
+def _check_against_scipy(move):
+    """scipy's integration of the model of record (modes at q(t)) agrees with the move's
+    arrival amplitude, and the envelope at the move's own fire time is below the tolerance."""
+    req = move.request
+    x = rk_motion_vibration(ROBOT, req.options.zeta, move.profile, req.current_state,
+                            rtol=1e-9, atol=1e-14)
+    tm = pose_modes(ROBOT, req.target_q)
+    amp0 = float(tip_envelope(tm, req.options.zeta, x)[0])
+    assert amp0 == pytest.approx(move.residual.tip_amplitude, rel=0.02, abs=1e-6)
+    # the envelope sum_i |J phi_i| a_i e^{-sigma_i t} at the move's own fire time
+    assert move.residual.envelope(move.settle_time(TOL)) <= TOL * (1 + 1e-6)
+
+
 def test_ocp_moves_from_ringing_fire_below_the_tolerance_under_the_model_of_record():
     """Seeded moves from ringing states: the OCP is ready far sooner than ruckig-and-wait, and
     at its fire time (arrival + the plan's wait) scipy's integration of the model of record
@@ -44,13 +57,7 @@ def test_ocp_moves_from_ringing_fire_below_the_tolerance_under_the_model_of_reco
         rk = plan_move(req, "ruckig")
         ocp_ready.append(m.ready_time(TOL))
         rk_ready.append(rk.ready_time(TOL))
-        x = rk_motion_vibration(ROBOT, req.options.zeta, m.profile, req.current_state,
-                                rtol=1e-9, atol=1e-14)
-        tm = pose_modes(ROBOT, req.target_q)
-        amp0 = float(tip_envelope(tm, req.options.zeta, x)[0])
-        assert amp0 == pytest.approx(m.residual.tip_amplitude, rel=0.02, abs=1e-6)
-        # the envelope sum_i |J phi_i| a_i e^{-sigma_i t} at the move's own fire time
-        assert m.residual.envelope(m.settle_time(TOL)) <= TOL * (1 + 1e-6)
+        _check_against_scipy(m)
     assert np.median(ocp_ready) < 0.5 * np.median(rk_ready)
 
 
@@ -175,10 +182,24 @@ def test_the_fine_lp_move_fires_sooner_and_below_the_tolerance_under_scipy():
         if fine.status != "optimal_fine":
             continue
         gains.append(coarse.ready_time(TOL) - fine.ready_time(TOL))
-        x = rk_motion_vibration(ROBOT, req.options.zeta, fine.profile, req.current_state,
-                                rtol=1e-9, atol=1e-14)
-        tm = pose_modes(ROBOT, req.target_q)
-        amp = float(tip_envelope(tm, req.options.zeta, x)[0])
-        assert amp == pytest.approx(fine.residual.tip_amplitude, rel=0.02, abs=1e-6)
-        assert fine.residual.envelope(fine.settle_time(TOL)) <= TOL * (1 + 1e-6)
+        _check_against_scipy(fine)
     assert len(gains) >= 3 and np.median(gains) > 0.02
+
+
+def test_the_fine_lp_search_is_bounded_for_a_tiny_move_from_a_ringing(monkeypatch):
+    """A 1e-9 rad move lasts milliseconds but waits ~0.1 s for the ringing: the LP search
+    over move times stays bounded (it once ran thousands of LPs), and the move it returns
+    fires no later than the OCP's and below the tolerance."""
+    from planner.motion import OcpBackend, fire_lp  # noqa: PLC0415
+
+    calls = []
+    real = fire_lp.linprog
+    monkeypatch.setattr(fire_lp, "linprog", lambda *a, **k: calls.append(1) or real(*a, **k))
+    base = _ringing_requests(1, seed=5)[0]
+    req = replace(base, target_q=base.current_q + 1e-9)
+    coarse = plan_move(req, OcpBackend(fire_lp=False))
+    fine = plan_move(req, OcpBackend())
+    cap = fire_lp.COARSE_POINTS + 2 * fire_lp.PASSES * (3 * fire_lp.FINE + 2)
+    assert 0 < len(calls) <= cap
+    assert fine.ready_time(TOL) <= coarse.ready_time(TOL) + 1e-12
+    assert fine.residual.envelope(fine.settle_time(TOL)) <= TOL * (1 + 1e-6)
