@@ -11,9 +11,9 @@ the acceleration of a jerk-limited move is piecewise linear), and maps the state
 piece's modes to the next through (d, d'), which are continuous. As the pieces shrink this
 converges to the model of record (tests: against scipy's integration of it, `dynamics.reference`).
 
-How fine: a piece may turn no joint by more than `DQ_PIECE_RAD`; a move of small joint travel
-is then one piece per knot interval (the frozen-at-one-pose model), an elbow flip tens of
-pieces. The number was chosen by measurement (bench/propagation.py, tests/dynamics).
+How fine: a piece may turn no joint by more than `DQ_PIECE_RAD` and last no longer than
+`MAX_PIECE_S`; a 0.2 s move of small joint travel is then some 40 pieces, an elbow flip
+hundreds. Both numbers were chosen by measurement (bench/propagation.py, tests/dynamics).
 
 The state everywhere is x = (d, d'), shape (..., 6), [rad, rad/s], joint coordinates: it means
 the same thing in every piece, which is what lets a plan carry it from segment to segment.
@@ -33,6 +33,10 @@ from dynamics.rigid_body import mass_and_jacobian
 from dynamics.robot import RobotModel
 
 DQ_PIECE_RAD = 0.01  # [rad] largest joint turn in one frozen piece (bench/propagation.py)
+# [s] longest frozen piece: the error grows with a piece's length even where the joints hardly
+# turn (a 16-interval OCP move's 12 ms knot intervals left 2.4 % of the tolerance at the first
+# blow against scipy, 9 % on a robust move's band model; 5 ms left 0.03 % and 0.01 %)
+MAX_PIECE_S = 0.005
 MAX_PIECES_PER_INTERVAL = 400  # a cap: no knot interval is cut finer than this
 
 
@@ -106,9 +110,11 @@ def piece_transitions(modes: TargetModes, zeta: float, h) -> PieceTransitions:
     return PieceTransitions(a, b, c)
 
 
-def refine_knots(knots, q_at_knots, dq_piece: float = DQ_PIECE_RAD) -> np.ndarray:
+def refine_knots(knots, q_at_knots, dq_piece: float = DQ_PIECE_RAD,
+                 max_piece_s: float = MAX_PIECE_S) -> np.ndarray:
     """The pieces' boundaries: every knot, each knot interval cut into equal pieces so that
-    no joint turns by more than dq_piece [rad] within one (the joints' travel between knots
+    none lasts longer than max_piece_s [s] and no joint turns by more than dq_piece [rad]
+    within one (the joints' travel between knots
     bounds it: every joint of a rest-to-rest jerk-limited move is monotone between knots up to
     its velocity's zero crossings, which only shorten the travel).
 
@@ -118,7 +124,8 @@ def refine_knots(knots, q_at_knots, dq_piece: float = DQ_PIECE_RAD) -> np.ndarra
     if knots.size < 2:
         return knots.copy()
     travel = np.abs(np.diff(np.asarray(q_at_knots, dtype=float), axis=0)).max(axis=1)
-    cuts = np.clip(np.ceil(travel / dq_piece), 1, MAX_PIECES_PER_INTERVAL).astype(int)
+    cuts = np.clip(np.maximum(np.ceil(travel / dq_piece), np.ceil(np.diff(knots) / max_piece_s)),
+                   1, MAX_PIECES_PER_INTERVAL).astype(int)
     parts = [knots[:-1, None] + np.diff(knots)[:, None] * (np.arange(c) / c)[None, :]
              for c in np.unique(cuts)]
     pieces = np.concatenate([p[cuts == c].ravel() for p, c in zip(parts, np.unique(cuts),
@@ -184,7 +191,8 @@ class MotionVibration:
 
 
 def motion_vibration(robot: RobotModel, zeta: float, profile, x0=None,
-                     dq_piece: float = DQ_PIECE_RAD, stiffness=None) -> MotionVibration:
+                     dq_piece: float = DQ_PIECE_RAD, stiffness=None,
+                     max_piece_s: float = MAX_PIECE_S) -> MotionVibration:
     """Propagate (d, d') along `profile` (knots, evaluate(t) -> q, qd, qdd, jerk; piecewise
     linear qdd between knots) from x0 (6,) (default at rest, no deflection)."""
     knots = np.asarray(profile.knots, dtype=float)
@@ -195,7 +203,7 @@ def motion_vibration(robot: RobotModel, zeta: float, profile, x0=None,
         return MotionVibration(knots[:1].copy(), x0[None, :].copy(), modes, qdd, zeta,
                                np.eye(6))
     q_k = profile.evaluate(knots)[0]
-    t = refine_knots(knots, q_k, dq_piece)
+    t = refine_knots(knots, q_k, dq_piece, max_piece_s)
     qdd = profile.evaluate(t)[2]
     mid = 0.5 * (t[:-1] + t[1:])
     modes = pose_modes(robot, profile.evaluate(mid)[0], stiffness)

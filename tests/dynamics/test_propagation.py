@@ -44,9 +44,44 @@ def test_propagation_converges_to_the_model_of_record(qa, qb, rel):
     size = float(tip_envelope(pose_modes(ROBOT, qb), 0.02, ref)[0])
     fine = motion_vibration(ROBOT, 0.02, p, X0)
     assert _tip_error(qb, fine.final, ref) < rel * size
-    frozen = motion_vibration(ROBOT, 0.02, p, X0, dq_piece=100.0)  # one piece per knot
+    frozen = motion_vibration(ROBOT, 0.02, p, X0, dq_piece=100.0,
+                              max_piece_s=np.inf)  # one piece per knot
     if np.abs(qb - qa).max() > 1.0:
         assert _tip_error(qb, frozen.final, ref) > 20 * rel * size
+
+
+def test_a_move_that_cancels_a_ringing_converges_at_its_first_blow():
+    """A 16-interval OCP move cancelling a blow train's ringing arrives with a small remainder
+    of large terms: against scipy the envelope at its first blow is within 0.5 % of the
+    0.05 mm tolerance. Pieces bounded by the joint turn alone (one per 12 ms knot interval
+    here) left 5 % on one of these moves (bench/propagation.py): the duration bound matters."""
+    from dynamics.propagation import modal_amplitudes  # noqa: PLC0415
+    from planner.motion import MoveRequest, OcpBackend, plan_move  # noqa: PLC0415
+
+    tol = 5e-5
+    rng = np.random.default_rng(11)
+    worst, worst_old = 0.0, 0.0
+    for _ in range(3):
+        qa = rng.uniform([-1.0, -1.0, 0.6], [1.0, -0.3, 1.6])
+        qb = qa + rng.uniform(-0.06, 0.06, 3)
+        e = rng.normal(size=3)
+        e /= np.linalg.norm(e)
+        d, dd = impact_end_state(ROBOT, qa[None], Gun(direction=e), e)
+        req = MoveRequest(ROBOT, qa, qb, current_state=np.r_[d[0], dd[0]])
+        move = plan_move(req, OcpBackend(fire_lp=False))
+        tm = pose_modes(ROBOT, qb)
+        decay = np.exp(-0.02 * tm.omega[0] * move.settle_time(tol))
+        ref = rk_motion_vibration(ROBOT, 0.02, move.profile, req.current_state, rtol=1e-10,
+                                  atol=1e-14)
+        for rule, out in (({}, "new"), ({"max_piece_s": np.inf}, "old")):
+            x = motion_vibration(ROBOT, 0.02, move.profile, req.current_state, **rule).final
+            err = float(np.sum(tm.mode_tip[0] * modal_amplitudes(tm, 0.02, x - ref)[0] * decay))
+            if out == "new":
+                worst = max(worst, err / tol)
+            else:
+                worst_old = max(worst_old, err / tol)
+    assert worst < 5e-3
+    assert worst_old > 4 * worst  # the test can tell the two rules apart
 
 
 def test_transition_maps_departure_states():
