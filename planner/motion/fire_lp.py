@@ -31,8 +31,9 @@ import logging
 import math
 from dataclasses import replace
 
+import highspy
 import numpy as np
-from scipy.optimize import linprog
+from scipy import sparse
 
 from dynamics.errors import LimitViolation
 from planner.motion.base import finish
@@ -113,19 +114,60 @@ def _lp_matrices(problem, t_scaled: float, lin=None):
     return np.vstack(rows), np.concatenate(rhs), eq, beq
 
 
-def _solve(problem, t_scaled: float, weights: np.ndarray, cache: dict, lin=None):
+class _Lp:
+    """One HiGHS instance per searched move (highspy; scipy's linprog cannot warm-start):
+    each LP starts from the last one's basis -- the same rows at new weights, or a nearby
+    move time's rows -- which took the simplex from ~260 iterations to ~110 (measured on the
+    flat example's LPs). `highspy._Highs` is the solver class itself: its `Highs` subclass
+    prints a banner to the C stdout when built, which would corrupt the CLI's JSON output."""
+
+    def __init__(self):
+        self.highs = highspy._Highs()
+        self.highs.setOptionValue("output_flag", False)
+        self.highs.setOptionValue("presolve", "off")  # small dense rows: presolve costs more
+        self.loaded = None  # the rows in the solver (held: identity is then safe)
+        self.basis = None  # the last optimal basis and its shape
+
+    def solve(self, rows, cost: np.ndarray, lower: np.ndarray, upper: np.ndarray):
+        """x minimising cost @ x over lower <= x <= upper and rows = (a_ub, b_ub, a_eq, b_eq)
+        (a_ub x <= b_ub, a_eq x = b_eq), or None when HiGHS finds no optimum."""
+        h = self.highs
+        if rows is not self.loaded:
+            a_ub, b_ub, a_eq, b_eq = rows
+            a = sparse.csc_matrix(np.vstack([a_ub, a_eq]))
+            lp = highspy.HighsLp()
+            lp.num_col_, lp.num_row_ = a.shape[1], a.shape[0]
+            lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, lower, upper
+            lp.row_lower_ = np.r_[np.full(b_ub.size, -highspy.kHighsInf), b_eq]
+            lp.row_upper_ = np.r_[b_ub, b_eq]
+            lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+            lp.a_matrix_.start_, lp.a_matrix_.index_ = a.indptr, a.indices
+            lp.a_matrix_.value_ = a.data
+            h.passModel(lp)
+            self.loaded = rows
+            if self.basis is not None and self.basis[1] == a.shape:
+                h.setBasis(self.basis[0])
+        else:  # the same rows: HiGHS keeps its basis
+            h.changeColsCost(cost.size, np.arange(cost.size, dtype=np.int32), cost)
+        h.run()
+        if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            self.loaded = None  # the next LP starts afresh
+            return None
+        self.basis = (h.getBasis(), (h.getNumRow(), h.getNumCol()))
+        return np.asarray(h.getSolution().col_value)
+
+
+def _solve(problem, t_scaled: float, weights: np.ndarray, cache: dict, lp: _Lp, lin=None):
     """Knot accelerations a~ (n-1, 3) minimising sum_i weights_i |z_i| at T~, or None (the
     LP's rows per T~ in cache)."""
     nv = 3 * (problem.n - 1)
     if t_scaled not in cache:
         cache[t_scaled] = _lp_matrices(problem, t_scaled, lin)
-    a_ub, b_ub, a_eq, b_eq = cache[t_scaled]
-    a_max = problem.request.limits.acceleration * problem.a_scale
-    bounds = [(-a_max[k % 3], a_max[k % 3]) for k in range(nv)] + [(0, None)] * 3
-    cost = np.r_[np.zeros(nv), weights]
-    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds,
-                  method="highs")
-    return res.x[:nv].reshape(problem.n - 1, 3) if res.status == 0 else None
+    a_max = np.tile(problem.request.limits.acceleration * problem.a_scale, problem.n - 1)
+    lower = np.r_[-a_max, np.zeros(3)]
+    upper = np.r_[a_max, np.full(3, highspy.kHighsInf)]
+    x = lp.solve(cache[t_scaled], np.r_[np.zeros(nv), weights], lower, upper)
+    return None if x is None else x[:nv].reshape(problem.n - 1, 3)
 
 
 def _profile(problem, t_scaled: float, a: np.ndarray) -> Profile:
@@ -173,20 +215,32 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
     fire0 = move.duration + wait0
     found: list = []
     rows: dict = {}
+    lp = _Lp()
 
     lin = None
+
+    solved: dict = {}  # (T~, wait of the weights) -> the wait it needed: an LP solved once
 
     def fire_at(t_scaled: float, passes: int) -> float:
         """The earliest first blow [s] of the LP's moves at T~ (inf if none)."""
         wait, out = 0.0, math.inf
         for _ in range(passes):
-            a = _solve(problem, t_scaled, tm.mode_tip * np.exp(-sigma * wait) / wd, rows, lin)
-            if a is None:
-                break
-            prof = _profile(problem, t_scaled, a)
-            wait = residual_of(req, prof, tm).settle_time(tol)
-            found.append((prof.duration + wait, t_scaled, prof))
-            out = min(out, prof.duration + wait)
+            if t_scaled * problem.t_ref >= min((c[0] for c in found), default=fire0):
+                break  # no move of this time can fire sooner than one found
+            key = (t_scaled, wait)
+            if key not in solved:
+                a = _solve(problem, t_scaled, tm.mode_tip * np.exp(-sigma * wait) / wd, rows,
+                           lp, lin)
+                if a is None:
+                    solved[key] = None
+                    break
+                prof = _profile(problem, t_scaled, a)
+                solved[key] = residual_of(req, prof, tm).settle_time(tol)
+                found.append((prof.duration + solved[key], t_scaled, prof))
+                out = min(out, prof.duration + solved[key])
+            if solved[key] is None or solved[key] == wait:
+                break  # the next pass would solve the same LP
+            wait = solved[key]
         return out
 
     # coarse over the move times that could fire sooner, then fine around the best
@@ -209,6 +263,7 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
         fire, t_best, prof = min(found, key=lambda c: c[0])
         _correct(problem, t_best, prof, residual_of(req, prof, tm).state)
         rows.clear()
+        solved.clear()
         fire_at(t_best, PASSES)
     # the earliest firing that holds every limit (the validator's word), if sooner; after a
     # torque violation the LP takes the torque linearised about that move, near its time
@@ -232,6 +287,7 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
         lin = problem.linearization(prof_hit)
         found.clear()
         rows.clear()
+        solved.clear()
         for t in t_hit + step * np.arange(-FINE, 2 * FINE + 1):
             if 1.0 < t < top:
                 fire_at(float(t), PASSES)

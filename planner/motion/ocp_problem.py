@@ -219,18 +219,12 @@ class MoveProblem:
         (K,): (G complex (K, 3 (N-1), 3): per unit a~ (row-major), and the part that does not
         depend on them, complex (K, 3): the departure state carried along, plus the
         correction)."""
-        n = self.n
         t_scaled = np.atleast_1d(np.asarray(t_scaled, dtype=float))
-        b = 3 * (n - 1)
-        acc = np.zeros((b + 1, n + 1, 3))
-        idx = np.arange(b)
-        acc[idx, 1 + idx // 3, idx % 3] = 1.0 / self.a_scale
-        z0 = np.zeros((b + 1, 3), dtype=complex)
-        z0[-1] = self.departure_z(m)
-        out = ocp_modes.propagate_pieces(self.params[self._slices(m)[0]],
-                                         self.models.targets[m].omega, self.models.zetas[m],
-                                         t_scaled / n * self.t_ref, acc, z0)
-        return out[:, :-1, :], out[:, -1, :] + self.offset_z(m)
+        gain, carried = ocp_modes.arrival_gain(self.params[self._slices(m)[0]],
+                                               self.models.targets[m].omega,
+                                               self.models.zetas[m], t_scaled / self.n * self.t_ref,
+                                               self.departure_z(m))
+        return gain / self.a_scale, carried + self.offset_z(m)
 
     def warm_start_gap(self) -> float | None:
         """Relative objective gap of ruckig's move if it satisfies the residual bound, and that

@@ -193,8 +193,9 @@ def test_the_fine_lp_search_is_bounded_for_a_tiny_move_from_a_ringing(monkeypatc
     from planner.motion import OcpBackend, fire_lp  # noqa: PLC0415
 
     calls = []
-    real = fire_lp.linprog
-    monkeypatch.setattr(fire_lp, "linprog", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = fire_lp._Lp.solve
+    monkeypatch.setattr(fire_lp._Lp, "solve",
+                        lambda self, *a, **k: calls.append(1) or real(self, *a, **k))
     base = _ringing_requests(1, seed=5)[0]
     req = replace(base, target_q=base.current_q + 1e-9)
     coarse = plan_move(req, OcpBackend(fire_lp=False))

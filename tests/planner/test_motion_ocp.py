@@ -101,6 +101,31 @@ def test_arrival_coefficients_equal_motion_response(zeta):
         assert np.allclose(eta_dot, res.eta_dot, rtol=1e-9, atol=1e-12 * scale * wd.max())
 
 
+def test_the_arrival_gain_equals_the_forward_recursion():
+    """`ocp_modes.arrival_gain` (backward products of the intervals' real transitions) and
+    `propagate_pieces` (every unit input propagated forward) are two computations of the
+    same linear map: they agree to rounding on random modes, participations and remaps."""
+    from planner.motion import ocp_modes  # noqa: PLC0415
+
+    rng = np.random.default_rng(3)
+    n = 20
+    om = rng.uniform(60.0, 800.0, (n, 3))
+    part = rng.normal(size=(n, 3, 3))
+    remap = np.eye(3) + 0.3 * rng.normal(size=(n, 3, 3))
+    params = np.concatenate([om, part.reshape(n, 9), remap.reshape(n, 9)], axis=1).ravel()
+    b = 3 * (n - 1)
+    acc = np.zeros((b + 1, n + 1, 3))
+    acc[np.arange(b), 1 + np.arange(b) // 3, np.arange(b) % 3] = 1.0
+    z0 = np.zeros((b + 1, 3), dtype=complex)
+    z0[-1] = [1 + 2j, -0.5j, 0.3]
+    h = np.array([0.003, 0.011])
+    target = om[-1] * 1.1
+    fwd = ocp_modes.propagate_pieces(params, target, 0.02, h, acc, z0)
+    gain, carried = ocp_modes.arrival_gain(params, target, 0.02, h, z0[-1])
+    np.testing.assert_allclose(gain, fwd[:, :-1], rtol=0, atol=1e-12 * np.abs(gain).max())
+    np.testing.assert_allclose(carried, fwd[:, -1], rtol=0, atol=1e-12 * np.abs(carried).max())
+
+
 def test_the_solver_is_built_once_and_reused():
     reqs = random_requests(6, seed=16)
     BACKEND.plan(reqs[0])
