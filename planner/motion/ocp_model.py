@@ -18,9 +18,13 @@ first blow, over T_ref)] and, in the exact-torque variant, the
 lifted knot states x = (q~_k, qd~_k), k = 1 .. N-1 ((N-1) x 6), which keep the torque rows
 sparse. Constraints g, in this order (`OcpLayout`):
 
-1. jerk: -kappa h~ <= a~_{k+1} - a~_k <= kappa h~, kappa = j_max T_ref^3 / L, as two rows
-   linear in w each (6 N; the quotient form (a~_{k+1} - a~_k) / h~ made IPOPT regularise a
-   non-convex Hessian and crawl on a few torque-limited moves);
+1. jerk: (a~_{k+1} - a~_k) / (kappa h~) in [-1, 1], kappa = j_max T_ref^3 / L, one
+   two-sided row per interval and joint (3 N). The two linear rows
+   -kappa h~ <= a~_{k+1} - a~_k <= kappa h~ (6 N) were chosen when moves started at rest
+   (the quotient then made IPOPT crawl on a few torque-limited moves); from a ringing the
+   quotient's smaller KKT system took IPOPT's CPU time on the flat example's 239 legs from
+   5.88 to 4.78 s and on the 100-hole grid's from 2.6 to 2.1 s, the fire times within
+   0.1 %, at 7 fallbacks against 5 in 300 of bench/limits.py's stress moves;
 2. arrival at rest on the target (6);
 3. modal state at arrival: Z - z(a~, T~) / z_ref = 0 (6), z below;
 4. residual tip amplitude at the first blow, sum_i c_i e^{-sigma_i tau} sqrt(|z_i|^2 / w_di^2
@@ -161,7 +165,7 @@ def layout(n: int, velocity: bool, torque: bool, linear: bool = False,
     n_a, n_x = 3 * (n - 1), (6 * (n - 1) if lifted else 0)
     _, a, z, slack, wait, x = _slices([1, n_a, 6 * models, 1, 1, n_x])
     n_vel = 0 if not velocity else (3 if lifted else 6) * (n - 1)
-    groups = _slices([6 * n, 6, 6 * models, models, n_x, n_vel,
+    groups = _slices([3 * n, 6, 6 * models, models, n_x, n_vel,
                       3 * (2 * n - 1) if torque else 0])
     return OcpLayout(n, 3 + 6 * models + n_a + n_x, groups[-1].stop, a, z, slack, wait, x,
                      *groups)
@@ -288,9 +292,8 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
     kappa = ps["kappa"].T
 
     jerk = [(acc[k + 1] - acc[k]) / h for k in range(n)]
-    kappa_h = kappa * h  # the jerk limit as a bound on the knot difference: linear rows
-    g_jerk = ca.vertcat(*[ca.horzcat(acc[k + 1] - acc[k] - kappa_h,
-                                     acc[k + 1] - acc[k] + kappa_h).T for k in range(n)])
+    # the jerk over the jerk limit, one two-sided row per interval and joint (in [-1, 1])
+    g_jerk = ca.vertcat(*[((acc[k + 1] - acc[k]) / (kappa * h)).T for k in range(n)])
     g_end = ca.vertcat(
         sum(acc[1:n]).T,
         (h**2 * sum((n - m) * acc[m] for m in range(1, n))).T,

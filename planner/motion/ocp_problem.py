@@ -255,10 +255,7 @@ class MoveProblem:
         lbx[lay.wait], ubx[lay.wait] = 0.0, (self.t_max / self.t_ref
                                              if self.request.options.zeta > 0 else 0.0)
         lbg, ubg = np.zeros(lay.n_g), np.zeros(lay.n_g)
-        # rows per interval: (d - kappa h, d + kappa h) for the three joints: <= 0, >= 0
-        rows = np.tile(np.concatenate([np.full(3, -np.inf), np.zeros(3)]), self.n)
-        lbg[lay.g_jerk] = rows
-        ubg[lay.g_jerk] = np.tile(np.concatenate([np.zeros(3), np.full(3, np.inf)]), self.n)
+        lbg[lay.g_jerk], ubg[lay.g_jerk] = -1.0, 1.0  # jerk / jerk limit per interval, joint
         end = np.concatenate([np.zeros(3), self.delta_scaled])
         lbg[lay.g_end], ubg[lay.g_end] = end, end
         frac = self.request.options.residual_fraction
