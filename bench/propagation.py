@@ -35,10 +35,11 @@ from dynamics.propagation import (
     tip_envelope,
 )
 from dynamics.reference import rk_motion_vibration
-from dynamics.response import Gun, impact_end_state, motion_response, target_modes
+from dynamics.response import motion_response, target_modes
 from dynamics.robot import paper_robot
-from planner.motion import MoveRequest, OcpBackend, plan_move
+from planner.motion import OcpBackend, plan_move
 from planner.motion.ruckig_backend import ruckig_profile
+from planner.motion.samples import ringing_hops
 
 CASES = {
     "25 mm hop": ([0.3, -0.6, 1.4], [0.35, -0.58, 1.38]),
@@ -58,24 +59,10 @@ RULES = [
 ]
 
 
-def ringing_moves(robot, n: int, seed: int = 11) -> list:
-    """Seeded 20-60 mm hops that start in the ringing a rivet's 20 blows left."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        qa = rng.uniform([-1.0, -1.0, 0.6], [1.0, -0.3, 1.6])
-        qb = qa + rng.uniform(-0.06, 0.06, 3)
-        e = rng.normal(size=3)
-        e /= np.linalg.norm(e)
-        d, dd = impact_end_state(robot, qa[None], Gun(direction=e), e)
-        out.append(MoveRequest(robot, qa, qb, current_state=np.r_[d[0], dd[0]]))
-    return out
-
-
 def ocp_moves(robot, n: int) -> None:
     backend = OcpBackend(fire_lp=False)
     worst = {label: 0.0 for label, _, _ in RULES}
-    for req in ringing_moves(robot, n):
+    for req in ringing_hops(robot, n, seed=11):
         move = plan_move(req, backend)
         tm = pose_modes(robot, req.target_q)
         wait = move.settle_time(TOL)

@@ -56,20 +56,14 @@ def test_a_move_that_cancels_a_ringing_converges_at_its_first_blow():
     0.05 mm tolerance. Pieces bounded by the joint turn alone (one per 12 ms knot interval
     here) left 5 % on one of these moves (bench/propagation.py): the duration bound matters."""
     from dynamics.propagation import modal_amplitudes  # noqa: PLC0415
-    from planner.motion import MoveRequest, OcpBackend, plan_move  # noqa: PLC0415
+    from planner.motion import OcpBackend, plan_move  # noqa: PLC0415
+    from planner.motion.samples import ringing_hops  # noqa: PLC0415
 
     tol = 5e-5
-    rng = np.random.default_rng(11)
     worst, worst_old = 0.0, 0.0
-    for _ in range(3):
-        qa = rng.uniform([-1.0, -1.0, 0.6], [1.0, -0.3, 1.6])
-        qb = qa + rng.uniform(-0.06, 0.06, 3)
-        e = rng.normal(size=3)
-        e /= np.linalg.norm(e)
-        d, dd = impact_end_state(ROBOT, qa[None], Gun(direction=e), e)
-        req = MoveRequest(ROBOT, qa, qb, current_state=np.r_[d[0], dd[0]])
+    for req in ringing_hops(ROBOT, 3, seed=11):
         move = plan_move(req, OcpBackend(fire_lp=False))
-        tm = pose_modes(ROBOT, qb)
+        tm = pose_modes(ROBOT, req.target_q)
         decay = np.exp(-0.02 * tm.omega[0] * move.settle_time(tol))
         ref = rk_motion_vibration(ROBOT, 0.02, move.profile, req.current_state, rtol=1e-10,
                                   atol=1e-14)

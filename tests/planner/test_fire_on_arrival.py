@@ -10,7 +10,8 @@ from dynamics.propagation import pose_modes, tip_envelope
 from dynamics.reference import rk_motion_vibration
 from dynamics.response import impact_end_state
 from dynamics.robot import paper_robot
-from planner.motion import MoveRequest, plan_move
+from planner.motion import plan_move
+from planner.motion.samples import ringing_hops
 from planner.pattern import read_pattern
 from planner.plan import plan
 from planner.request import PlanOptions, PlanRequest
@@ -21,16 +22,7 @@ TOL = 5e-5
 
 def _ringing_requests(n, seed):
     """Seeded 20-60 mm hops starting in the ringing a rivet's 20 blows left at the start."""
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        qa = rng.uniform([-1.0, -1.0, 0.6], [1.0, -0.3, 1.6])
-        qb = qa + rng.uniform(-0.06, 0.06, 3)
-        e = rng.normal(size=3)
-        e /= np.linalg.norm(e)
-        d, dd = impact_end_state(ROBOT, qa[None], Gun(direction=e), e)
-        out.append(MoveRequest(ROBOT, qa, qb, current_state=np.r_[d[0], dd[0]]))
-    return out
+    return ringing_hops(ROBOT, n, seed)
 
 
 def _check_against_scipy(move):
