@@ -17,6 +17,7 @@ from collections import Counter
 from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
 
 from tests.app import browser
@@ -159,9 +160,21 @@ def test_hover_shows_the_hole(driver):
     from selenium.webdriver.common.action_chains import ActionChains
 
     i, t = first_hole_trace(driver)
-    k = t["n"] // 2
     gd = driver.find_element("id", "panel-plot")
     driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", gd)
+    # the hole whose marker is farthest from every other hole's (in pixels): on the dense
+    # curved panel a hover near a neighbour once named the neighbour under load
+    holes = [j for j, tr in enumerate(browser.traces(driver, "panel-plot"))
+             if tr["meta"] and tr["meta"]["kind"] == "holes"]
+    pix = {j: np.array(driver.execute_script(
+        "const gd = document.getElementById(arguments[0]); const L = gd._fullLayout;"
+        "const t = gd.data[arguments[1]];"
+        "return t.x.map((x, m) => [L.xaxis.l2p(x), L.yaxis.l2p(t.y[m])]);", "panel-plot", j))
+        for j in holes}
+    gap = np.linalg.norm(pix[i][:, None] - np.vstack([pix[j] for j in holes])[None], axis=-1)
+    at = sum(len(pix[j]) for j in holes[: holes.index(i)])  # trace i's first point
+    gap[np.arange(len(pix[i])), at + np.arange(len(pix[i]))] = np.inf  # the marker itself
+    k = int(np.argmax(gap.min(axis=1)))
     dx, dy = marker_pixel(driver, "panel-plot", i, k)
     ActionChains(driver).move_to_element_with_offset(gd, int(dx), int(dy)).perform()
     text = browser.wait_for(driver, "(document.querySelector('#panel-plot .hoverlayer .hovertext')"
