@@ -71,7 +71,8 @@ class OcpBackend:
     skip_gap : float -- see the module docstring
     ipopt : tuple of (name, value) -- IPOPT options over the defaults of `ocp_model.build`
     retry_ipopt : tuple of (name, value) -- the options of a second try when IPOPT fails
-        (the exact Hessian of the torque rows), before falling back to ruckig
+        (the exact Hessian of the torque rows, the jerk limit as two linear rows), before
+        falling back to ruckig
     robust_ipopt : tuple of (name, value) -- options added for a robust move (a band's
         models): their residual rows are nearly parallel, and IPOPT's adaptive barrier with
         the probing oracle converges where the monotone one crawls (bench/ready_to_fire.py's
@@ -87,7 +88,7 @@ class OcpBackend:
     skip_gap: float = 2e-3
     name: str = "ocp"
     ipopt: tuple = ()
-    retry_ipopt: tuple = (("exact_torque_hessian", True),)
+    retry_ipopt: tuple = (("exact_torque_hessian", True), ("two_row_jerk", True))
     robust_ipopt: tuple = (("ipopt.mu_strategy", "adaptive"), ("ipopt.mu_oracle", "probing"),
                            ("ipopt.max_iter", 500))
     fire_lp: bool = True

@@ -24,7 +24,9 @@ sparse. Constraints g, in this order (`OcpLayout`):
    (the quotient then made IPOPT crawl on a few torque-limited moves); from a ringing the
    quotient's smaller KKT system took IPOPT's CPU time on the flat example's 239 legs from
    5.88 to 4.78 s and on the 100-hole grid's from 2.6 to 2.1 s, the fire times within
-   0.1 %, at 7 fallbacks against 5 in 300 of bench/limits.py's stress moves;
+   0.1 %. IPOPT's retry (`two_row_jerk`, with the exact torque Hessian) keeps the two rows:
+   of bench/limits.py's first 1,000 stress moves 21 fall back to ruckig (30 with the quotient
+   in the retry too, 23 with the two rows throughout);
 2. arrival at rest on the target (6);
 3. modal state at arrival: Z - z(a~, T~) / z_ref = 0 (6), z below;
 4. residual tip amplitude at the first blow, sum_i c_i e^{-sigma_i tau} sqrt(|z_i|^2 / w_di^2
@@ -160,12 +162,12 @@ def _slices(sizes) -> list[slice]:
 
 
 def layout(n: int, velocity: bool, torque: bool, linear: bool = False,
-           models: int = 1) -> OcpLayout:
+           models: int = 1, two_row_jerk: bool = False) -> OcpLayout:
     lifted = torque and not linear
     n_a, n_x = 3 * (n - 1), (6 * (n - 1) if lifted else 0)
     _, a, z, slack, wait, x = _slices([1, n_a, 6 * models, 1, 1, n_x])
     n_vel = 0 if not velocity else (3 if lifted else 6) * (n - 1)
-    groups = _slices([3 * n, 6, 6 * models, models, n_x, n_vel,
+    groups = _slices([(6 if two_row_jerk else 3) * n, 6, 6 * models, models, n_x, n_vel,
                       3 * (2 * n - 1) if torque else 0])
     return OcpLayout(n, 3 + 6 * models + n_a + n_x, groups[-1].stop, a, z, slack, wait, x,
                      *groups)
@@ -270,7 +272,8 @@ def torque_points(n: int) -> np.ndarray:
 
 def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
           ipopt_options: dict | None = None, exact_torque_hessian: bool = False,
-          linear_torque: bool = False, n_models: int = 1) -> OcpModel:
+          linear_torque: bool = False, n_models: int = 1, two_row_jerk: bool = False,
+          ) -> OcpModel:
     """Build the parametric NLP (module docstring) for `robot` with `n` intervals; `velocity`
     and `torque` include those constraint groups. With `linear_torque` the torque rows are
     M_j qdd_j + b_j at the `torque_points`, M_j (3, 3) and b_j (3,) parameters appended to p
@@ -279,7 +282,7 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
     `model_params` each, before the linearised rows), each with its own Z and bound row."""
     started = time.perf_counter()
     linear = torque and linear_torque
-    lay = layout(n, velocity, torque, linear, n_models)
+    lay = layout(n, velocity, torque, linear, n_models, two_row_jerk)
     w = ca.SX.sym("w", lay.n_w)
     n_lin = 12 * (2 * n - 1) if linear else 0
     n_band = (n_models - 1) * model_params(n)
@@ -292,8 +295,11 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
     kappa = ps["kappa"].T
 
     jerk = [(acc[k + 1] - acc[k]) / h for k in range(n)]
-    # the jerk over the jerk limit, one two-sided row per interval and joint (in [-1, 1])
-    g_jerk = ca.vertcat(*[((acc[k + 1] - acc[k]) / (kappa * h)).T for k in range(n)])
+    if two_row_jerk:  # the limit on the knot difference, two rows linear in w (the retry's)
+        g_jerk = ca.vertcat(*[ca.horzcat(acc[k + 1] - acc[k] - kappa * h,
+                                         acc[k + 1] - acc[k] + kappa * h).T for k in range(n)])
+    else:  # the jerk over the jerk limit, one two-sided row per interval and joint, in [-1, 1]
+        g_jerk = ca.vertcat(*[((acc[k + 1] - acc[k]) / (kappa * h)).T for k in range(n)])
     g_end = ca.vertcat(
         sum(acc[1:n]).T,
         (h**2 * sum((n - m) * acc[m] for m in range(1, n))).T,

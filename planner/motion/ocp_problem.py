@@ -90,16 +90,18 @@ def get_model(robot: RobotModel, n: int, velocity: bool, torque: str,
     IPOPT options (built on first use in each process). torque: "none", "linear" (the torque
     rows linearised about an iterate, parameters) or "exact" (the CasADi dynamics, lifted
     knot states). The pseudo-option "exact_torque_hessian" gives the exact variant the
-    torque rows' curvature in its Hessian. models > 1: the robust variant (the residual
+    torque rows' curvature in its Hessian, "two_row_jerk" the jerk limit as two linear rows
+    (`ocp_model.build`). models > 1: the robust variant (the residual
     bounded in models - 1 further models, `ocp_model.build`)."""
     key = (_dynamics_key(robot), n, velocity, torque, ipopt, models)
     model = _MODELS.get(key)
     if model is None:
         opts = dict(ipopt)
         exact = bool(opts.pop("exact_torque_hessian", False))
+        two_row_jerk = bool(opts.pop("two_row_jerk", False))
         model = _MODELS[key] = ocp_model.build(
             robot, n, velocity, torque != "none", opts, exact, linear_torque=torque == "linear",
-            n_models=models,
+            n_models=models, two_row_jerk=two_row_jerk,
         )
     return model
 
@@ -255,7 +257,11 @@ class MoveProblem:
         lbx[lay.wait], ubx[lay.wait] = 0.0, (self.t_max / self.t_ref
                                              if self.request.options.zeta > 0 else 0.0)
         lbg, ubg = np.zeros(lay.n_g), np.zeros(lay.n_g)
-        lbg[lay.g_jerk], ubg[lay.g_jerk] = -1.0, 1.0  # jerk / jerk limit per interval, joint
+        if lay.g_jerk.stop - lay.g_jerk.start == 3 * self.n:  # jerk / limit, per interval, joint
+            lbg[lay.g_jerk], ubg[lay.g_jerk] = -1.0, 1.0
+        else:  # (d - kappa h, d + kappa h) per interval for the three joints: <= 0, >= 0
+            lbg[lay.g_jerk] = np.tile(np.r_[np.full(3, -np.inf), np.zeros(3)], self.n)
+            ubg[lay.g_jerk] = np.tile(np.r_[np.zeros(3), np.full(3, np.inf)], self.n)
         end = np.concatenate([np.zeros(3), self.delta_scaled])
         lbg[lay.g_end], ubg[lay.g_end] = end, end
         frac = self.request.options.residual_fraction
@@ -443,7 +449,10 @@ class MoveProblem:
             w0, start_t = self.initial_guess(lay, t_min)
         retried = False
         for opts in (self.backend.ipopt, self.backend.ipopt + self.backend.retry_ipopt):
-            solver = get_model(self.request.robot, self.n, self.velocity, torque, opts, k).solver
+            attempt = get_model(self.request.robot, self.n, self.velocity, torque, opts, k)
+            solver = attempt.solver
+            if attempt.lay.n_g != lay.n_g:  # the retry's jerk rows are the two-row form
+                lbx, ubx, lbg, ubg = self.bounds(attempt.lay)
             sol = solver(x0=w0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             stats = solver.stats()
             status = stats.get("return_status", "unknown")

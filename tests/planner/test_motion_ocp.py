@@ -126,6 +126,30 @@ def test_the_arrival_gain_equals_the_forward_recursion():
     np.testing.assert_allclose(carried, fwd[:, -1], rtol=0, atol=1e-12 * np.abs(carried).max())
 
 
+def test_the_retry_form_of_the_jerk_limit_plans_the_same_moves():
+    """IPOPT's retry keeps the jerk limit as two linear rows per interval and joint (6 N)
+    where the first try has one two-sided quotient row (3 N): its bounds follow its layout,
+    and on seeded moves from a blow train's ringing it plans valid moves that fire as soon
+    (within 2 %) as the quotient form's."""
+    from planner.motion import plan_move  # noqa: PLC0415
+    from planner.motion.ocp_problem import get_model  # noqa: PLC0415
+    from planner.motion.samples import ringing_hops  # noqa: PLC0415
+    from planner.validate import validate_move  # noqa: PLC0415
+
+    reqs = ringing_hops(ROBOT, 4, seed=21)
+    two = get_model(ROBOT, 16, False, "none", (("two_row_jerk", True),)).lay
+    one = get_model(ROBOT, 16, False, "none", ()).lay
+    assert two.g_jerk.stop - two.g_jerk.start == 6 * 16
+    assert one.g_jerk.stop - one.g_jerk.start == 3 * 16
+    tol = 5e-5
+    for req in reqs:
+        quotient = plan_move(req, OcpBackend(fire_lp=False))
+        rows = plan_move(req, OcpBackend(fire_lp=False, ipopt=(("two_row_jerk", True),)))
+        assert rows.status == quotient.status == "optimal"
+        assert validate_move(rows).ok
+        assert rows.ready_time(tol) == pytest.approx(quotient.ready_time(tol), rel=0.02)
+
+
 def test_the_solver_is_built_once_and_reused():
     reqs = random_requests(6, seed=16)
     BACKEND.plan(reqs[0])
