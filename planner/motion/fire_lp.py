@@ -214,12 +214,15 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
     sigma = zeta * tm.omega
     fire0 = move.duration + wait0
     found: list = []
-    rows: dict = {}
+    rows: dict = {}  # T~ -> the LP's rows
+    solved: dict = {}  # (T~, wait of the weights) -> the wait it needed: an LP solved once
     lp = _Lp()
-
     lin = None
 
-    solved: dict = {}  # (T~, wait of the weights) -> the wait it needed: an LP solved once
+    def forget() -> None:
+        """The LP's rows changed (its model corrected, or torque rows added)."""
+        rows.clear()
+        solved.clear()
 
     def fire_at(t_scaled: float, passes: int) -> float:
         """The earliest first blow [s] of the LP's moves at T~ (inf if none)."""
@@ -262,8 +265,7 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
     if found:  # one model round: the LP's modes along its best move, corrected to the exact
         fire, t_best, prof = min(found, key=lambda c: c[0])
         _correct(problem, t_best, prof, residual_of(req, prof, tm).state)
-        rows.clear()
-        solved.clear()
+        forget()
         fire_at(t_best, PASSES)
     # the earliest firing that holds every limit (the validator's word), if sooner; after a
     # torque violation the LP takes the torque linearised about that move, near its time
@@ -286,8 +288,7 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
         t_hit, prof_hit = torque_hit
         lin = problem.linearization(prof_hit)
         found.clear()
-        rows.clear()
-        solved.clear()
+        forget()
         for t in t_hit + step * np.arange(-FINE, 2 * FINE + 1):
             if 1.0 < t < top:
                 fire_at(float(t), PASSES)

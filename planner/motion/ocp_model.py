@@ -145,6 +145,7 @@ class OcpLayout:
     g_lift: slice
     g_vel: slice
     g_tau: slice
+    two_row_jerk: bool = False  # g_jerk as two linear rows per interval and joint (6 N)
 
     @property
     def lifted(self) -> bool:
@@ -170,7 +171,7 @@ def layout(n: int, velocity: bool, torque: bool, linear: bool = False,
     groups = _slices([(6 if two_row_jerk else 3) * n, 6, 6 * models, models, n_x, n_vel,
                       3 * (2 * n - 1) if torque else 0])
     return OcpLayout(n, 3 + 6 * models + n_a + n_x, groups[-1].stop, a, z, slack, wait, x,
-                     *groups)
+                     *groups, two_row_jerk=two_row_jerk)
 
 
 def model_params(n: int) -> int:

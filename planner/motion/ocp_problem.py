@@ -257,11 +257,11 @@ class MoveProblem:
         lbx[lay.wait], ubx[lay.wait] = 0.0, (self.t_max / self.t_ref
                                              if self.request.options.zeta > 0 else 0.0)
         lbg, ubg = np.zeros(lay.n_g), np.zeros(lay.n_g)
-        if lay.g_jerk.stop - lay.g_jerk.start == 3 * self.n:  # jerk / limit, per interval, joint
-            lbg[lay.g_jerk], ubg[lay.g_jerk] = -1.0, 1.0
-        else:  # (d - kappa h, d + kappa h) per interval for the three joints: <= 0, >= 0
+        if lay.two_row_jerk:  # (d - kappa h, d + kappa h) per interval and joint: <= 0, >= 0
             lbg[lay.g_jerk] = np.tile(np.r_[np.full(3, -np.inf), np.zeros(3)], self.n)
             ubg[lay.g_jerk] = np.tile(np.r_[np.zeros(3), np.full(3, np.inf)], self.n)
+        else:  # jerk / jerk limit per interval and joint
+            lbg[lay.g_jerk], ubg[lay.g_jerk] = -1.0, 1.0
         end = np.concatenate([np.zeros(3), self.delta_scaled])
         lbg[lay.g_end], ubg[lay.g_end] = end, end
         frac = self.request.options.residual_fraction
@@ -451,7 +451,7 @@ class MoveProblem:
         for opts in (self.backend.ipopt, self.backend.ipopt + self.backend.retry_ipopt):
             attempt = get_model(self.request.robot, self.n, self.velocity, torque, opts, k)
             solver = attempt.solver
-            if attempt.lay.n_g != lay.n_g:  # the retry's jerk rows are the two-row form
+            if attempt.lay != lay:  # the retry's jerk rows are the two-row form
                 lbx, ubx, lbg, ubg = self.bounds(attempt.lay)
             sol = solver(x0=w0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             stats = solver.stats()
