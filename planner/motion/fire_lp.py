@@ -54,40 +54,44 @@ PASSES = 2  # LPs per move time (each at the weights of the wait the last one ne
 
 
 def _lp_matrices(problem, t_scaled: float, lin=None):
-    """The LP's constraint rows over x = (a~ (3 (n-1),), t_i (3,)) at T~: inequalities (A, b)
-    for the jerk, velocity and modal projections (and, with `lin`, the torque linearised
-    about a previous move: `MoveProblem.linearization`), equalities for the arrival."""
+    """The LP's constraint rows over x = (a~ (3 (n-1),), t_i (3,)) at T~, each two-sided
+    (lower <= row @ x <= upper; HiGHS keeps one row for both sides, which halved the simplex
+    basis against one row per side): the jerk, velocity and modal projections (and, with
+    `lin`, the torque linearised about a previous move: `MoveProblem.linearization`), then
+    the arrival as equalities -> (rows, lower, upper)."""
     n = problem.n
     nv = 3 * (n - 1)
     h = t_scaled / n
     gain, carried = problem.modal_map(np.array([t_scaled]))
     gain, carried = gain[0], carried[0]  # (nv, 3), (3,) complex
-    rows, rhs = [], []
+    rows, lo, hi = [], [], []
+
+    def add(block, upper, lower=None):  # lower None: symmetric, -upper <= row <= upper
+        rows.append(block)
+        hi.append(upper)
+        lo.append(-upper if lower is None else lower)
+
     diff = np.zeros((n, n - 1))  # a_{k+1} - a_k with a_0 = a_n = 0
     diff[np.arange(n - 1), np.arange(n - 1)] = 1.0
     diff[np.arange(1, n), np.arange(n - 1)] = -1.0
     for j in range(3):
         d = np.zeros((n, nv + 3))
         d[:, j:nv:3] = diff
-        lim = problem.kappa[j] * h
-        rows += [d, -d]
-        rhs += [np.full(n, lim), np.full(n, lim)]
+        add(d, np.full(n, problem.kappa[j] * h))
     # velocity at the knots, qd~_k = h (S_{k-1} + a_k / 2), where the limit can be reached
     v = problem.request.limits.velocity * problem.t_ref / problem.scale
     cum = np.tril(np.ones((n - 1, n - 1)), -1) + 0.5 * np.eye(n - 1)
     for j in range(3 if problem.velocity else 0):
         vel = np.zeros((n - 1, nv + 3))
         vel[:, j:nv:3] = h * cum
-        rows += [vel, -vel]
-        rhs += [np.full(n - 1, v[j]), np.full(n - 1, v[j])]
+        add(vel, np.full(n - 1, v[j]))
     u = np.exp(-2j * np.pi * np.arange(DIRECTIONS) / DIRECTIONS)
     cos = math.cos(math.pi / DIRECTIONS)
     for i in range(3):  # Re(u z_i) <= t_i cos(pi / 16) for every u: |z_i| <= t_i
         proj = np.zeros((DIRECTIONS, nv + 3))
         proj[:, :nv] = (u[:, None] * gain[None, :, i]).real
         proj[:, nv + i] = -cos
-        rows.append(proj)
-        rhs.append(-(u * carried[i]).real)
+        add(proj, -(u * carried[i]).real, np.full(DIRECTIONS, -highspy.kHighsInf))
     if lin is not None:  # tau_j = M_j qdd_j + b_j at the knots and midpoints, within the margin
         blk = lin.reshape(2 * n - 1, 12)
         cap = problem.request.limits.torque * (1.0 - TORQUE_MARGIN)
@@ -102,8 +106,7 @@ def _lp_matrices(problem, t_scaled: float, lin=None):
             tau = np.zeros((2 * n - 1, nv + 3))
             for c in range(3):  # row j of M_j times qdd
                 tau[:, c:nv:3] = blk[:, 3 * j + c][:, None] * pick * to_qdd
-            rows += [tau, -tau]
-            rhs += [cap[j] - blk[:, 9 + j], cap[j] + blk[:, 9 + j]]
+            add(tau, cap[j] - blk[:, 9 + j], -cap[j] - blk[:, 9 + j])
     m = np.arange(1, n)
     eq = np.zeros((6, nv + 3))
     for j in range(3):
@@ -111,7 +114,8 @@ def _lp_matrices(problem, t_scaled: float, lin=None):
         eq[2 * j + 1, j:nv:3] = h**2 * (n - m)
     beq = np.zeros(6)
     beq[1::2] = problem.delta_scaled
-    return np.vstack(rows), np.concatenate(rhs), eq, beq
+    add(eq, beq, beq)
+    return np.vstack(rows), np.concatenate(lo), np.concatenate(hi)
 
 
 class _Lp:
@@ -129,17 +133,15 @@ class _Lp:
         self.basis = None  # the last optimal basis and its shape
 
     def solve(self, rows, cost: np.ndarray, lower: np.ndarray, upper: np.ndarray):
-        """x minimising cost @ x over lower <= x <= upper and rows = (a_ub, b_ub, a_eq, b_eq)
-        (a_ub x <= b_ub, a_eq x = b_eq), or None when HiGHS finds no optimum."""
+        """x minimising cost @ x over lower <= x <= upper and rows = (a, a_lower, a_upper)
+        (a_lower <= a x <= a_upper), or None when HiGHS finds no optimum."""
         h = self.highs
         if rows is not self.loaded:
-            a_ub, b_ub, a_eq, b_eq = rows
-            a = sparse.csc_matrix(np.vstack([a_ub, a_eq]))
+            a = sparse.csc_matrix(rows[0])
             lp = highspy.HighsLp()
             lp.num_col_, lp.num_row_ = a.shape[1], a.shape[0]
             lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, lower, upper
-            lp.row_lower_ = np.r_[np.full(b_ub.size, -highspy.kHighsInf), b_eq]
-            lp.row_upper_ = np.r_[b_ub, b_eq]
+            lp.row_lower_, lp.row_upper_ = rows[1], rows[2]
             lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
             lp.a_matrix_.start_, lp.a_matrix_.index_ = a.indptr, a.indices
             lp.a_matrix_.value_ = a.data
