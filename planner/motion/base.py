@@ -11,7 +11,7 @@ import numpy as np
 from dynamics.response import TargetModes
 from dynamics.rigid_body import casadi_dynamics
 from planner.errors import InfeasibleMotionError
-from planner.motion.move import Move, Profile, residual_of, rest_profile
+from planner.motion.move import Arrival, Move, Profile, residual_of, rest_profile
 from planner.motion.request import MoveRequest
 from planner.validate import ValidationReport, limit_violation, validate_trajectory
 
@@ -50,6 +50,7 @@ def finish(
     info: dict[str, Any] | None = None,
     tm: TargetModes | None = None,
     report: ValidationReport | None = None,
+    residual: Arrival | None = None,
 ) -> Move:
     """Run the validator on a profile and wrap it as a Move with its exact residual vibration;
     a profile that breaks any limit raises LimitViolation instead of being returned.
@@ -59,13 +60,16 @@ def finish(
     report : ValidationReport, optional -- `validate_trajectory(profile, request.robot,
         request.limits, request.current_q, request.target_q)` if the backend ran it on this
         very profile already (it is not run twice)
+    residual : Arrival, optional -- `residual_of(request, profile, tm)`, if the backend
+        computed it already
     """
     if report is None:
         report = validate_trajectory(profile, request.robot, request.limits,
                                      request.current_q, request.target_q)
     if not report.ok:
         raise limit_violation(request, backend, report)
-    residual = residual_of(request, profile, tm)
+    if residual is None:
+        residual = residual_of(request, profile, tm)
     return Move(
         request=request,
         profile=profile,

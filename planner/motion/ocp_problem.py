@@ -26,7 +26,7 @@ from planner.motion.band_models import (
     worst_wait,
 )
 from planner.motion.base import finish, infeasible
-from planner.motion.move import Move, Profile, fast_target_modes, residual_of
+from planner.motion.move import Arrival, Move, Profile, fast_target_modes, residual_of
 from planner.motion.request import MoveRequest
 
 if TYPE_CHECKING:
@@ -328,18 +328,17 @@ class MoveProblem:
         need = float((np.abs(d) / room).max())
         return 1.0 if need <= 1.0 else math.sqrt(need)
 
-    def initial_guess(self, lay: ocp_model.OcpLayout, t_min: float = 1.0,
-                      ) -> tuple[np.ndarray, float]:
-        """ruckig's accelerations, slowed to T~ >= t_min and moved (least change of jerk) onto
+    def initial_guess(self, lay: ocp_model.OcpLayout) -> tuple[np.ndarray, float]:
+        """ruckig's accelerations, slowed to T~ >= 1 and moved (least change of jerk) onto
         an exact, residual-free arrival, at the smallest T~ of a grid where that keeps the
         jerk and acceleration within START_SLACK of the limits; -> (w0, T~)."""
         base = self._ruckig_on_grid()
         n = self.n
         t_top = self.t_max / self.t_ref
         grid = np.concatenate([np.linspace(1.0, 1.5, 26)[1:], np.linspace(1.5, t_top, 12)[1:]])
-        grid = grid[(grid <= t_top) & (grid >= t_min)]
+        grid = grid[grid <= t_top]
         if grid.size == 0:
-            grid = np.array([min(max(t_min, 1.0), t_top)])
+            grid = np.array([min(1.0, t_top)])
         qinv = _jerk_metric_inverse(n)  # (3(n-1), 3(n-1))
         # the grid in chunks from the fastest: most moves find their start in the first one.
         # Two kinds of start at each T~: every mode cancelled on arrival, or the top mode left
@@ -433,10 +432,9 @@ class MoveProblem:
         return z[0, 0] + self.offset_z(m)
 
     # -- solving ------------------------------------------------------------------------------
-    def solve(self, torque: str, w0: np.ndarray | None = None, t_min: float = 1.0,
-              lin: np.ndarray | None = None):
+    def solve(self, torque: str, w0: np.ndarray | None = None, lin: np.ndarray | None = None):
         """One IPOPT solve -> (profile, info, w); raises InfeasibleMotionError on failure.
-        Without w0 the warm start is `initial_guess(t_min)`; `lin` are the linearised torque
+        Without w0 the warm start is `initial_guess`; `lin` are the linearised torque
         rows' parameters (torque "linear")."""
         k = self.models.count
         model = get_model(self.request.robot, self.n, self.velocity, torque, self.backend.ipopt,
@@ -446,7 +444,7 @@ class MoveProblem:
         lbx, ubx, lbg, ubg = self.bounds(lay)
         start_t = None
         if w0 is None:
-            w0, start_t = self.initial_guess(lay, t_min)
+            w0, start_t = self.initial_guess(lay)
         retried = False
         for opts in (self.backend.ipopt, self.backend.ipopt + self.backend.retry_ipopt):
             attempt = get_model(self.request.robot, self.n, self.velocity, torque, opts, k)
@@ -491,26 +489,29 @@ class MoveProblem:
         }
         return profile, info, w
 
-    def _attempt(self, torque: str, started: float, extra: dict, w0=None, t_min: float = 1.0,
+    def _attempt(self, torque: str, started: float, extra: dict, w0=None,
                  lin: np.ndarray | None = None):
         """One solve and its validation -> (Move or None, profile, info, w, LimitViolation or
         None). A velocity violation while the NLP has no velocity rows adds them and solves
         again, from the answer; other violations are returned for the caller's stage logic."""
         rounds = 0
         while True:
-            profile, info, w = self.solve(torque, w0, t_min, lin)
+            profile, info, w = self.solve(torque, w0, lin)
             info.update(extra)
+            residual = residual_of(self.request, profile, self.tm)
+            # the model round first: a move solved again is never validated (the validator
+            # was a fifth of a leg's time, and a third of its runs were on such moves)
+            if rounds < MODEL_ROUNDS and self._correct_model(profile, residual, info):
+                rounds += 1  # the exact arrival is off the bound: correct and re-solve
+                extra = {**extra, "model_rounds": rounds}
+                w0 = w
+                continue
             try:
                 move = finish(self.request, profile, self.backend.name, "optimal", started, info,
-                              self.tm)
+                              self.tm, residual=residual)
             except LimitViolation as exc:
                 move, failure = None, exc
             else:
-                if rounds < MODEL_ROUNDS and self._correct_model(move):
-                    rounds += 1  # the exact arrival is off the bound: correct and re-solve
-                    extra = {**extra, "model_rounds": rounds}
-                    w0 = w
-                    continue
                 return self.band_info(move), profile, info, w, None
             kinds = {v.kind for v in failure.report.violations}
             if "velocity" in kinds and not self.velocity:
@@ -520,34 +521,34 @@ class MoveProblem:
                 continue
             return None, profile, info, w, failure
 
-    def exact_states(self, move: Move) -> np.ndarray:
+    def exact_states(self, profile: Profile, residual: Arrival) -> np.ndarray:
         """(d, d') at arrival in every model (K, 6) under the model of record (cached per
-        profile); the nominal one is the move's own residual state."""
-        if self._states is None or self._states[0] is not move.profile:
+        profile); the nominal one is `residual`'s, the profile's own arrival."""
+        if self._states is None or self._states[0] is not profile:
             if self.models.count == 1:
-                states = move.residual.state[None]
+                states = residual.state[None]
             else:
-                states = arrival_states(self.models, self.request.robot, move.profile)
-            self._states = (move.profile, states)
+                states = arrival_states(self.models, self.request.robot, profile)
+            self._states = (profile, states)
         return self._states[1]
 
-    def _correct_model(self, move: Move) -> bool:
-        """If the move's exact arrival (model of record, `dynamics.propagation`) is above the
-        firing tolerance at the NLP's fire time in any model, take the NLP's modes from the
-        emitted move's path and move each model's correction by what is left between the
-        two; -> whether it did (then the caller solves again)."""
+    def _correct_model(self, prof: Profile, residual: Arrival, info: dict) -> bool:
+        """If the NLP's move `prof` (its exact nominal arrival `residual`, its solve's `info`)
+        arrives above the firing tolerance at the NLP's fire time in any model (model of
+        record, `dynamics.propagation`), take the NLP's modes from that move's path and move
+        each model's correction by what is left between the two; -> whether it did (then the
+        caller solves again)."""
         opt = self.request.options
         bound = opt.residual_fraction * opt.settle_tolerance_m
-        wait = move.info.get("wait_nlp_s", 0.0)
-        states = self.exact_states(move)
+        wait = info.get("wait_nlp_s", 0.0)
+        states = self.exact_states(prof, residual)
         # the bound sits below the firing tolerance: that margin absorbs small model errors
         if not math.isfinite(bound) or (
                 worst_envelope(self.models, states, wait) <= opt.settle_tolerance_m):
             return False
-        tip_nlp = move.info.get("residual_tip_nlp_m", 0.0)
+        tip_nlp = info.get("residual_tip_nlp_m", 0.0)
         if tip_nlp > bound * (1 + SMOOTHING):
             return False  # the NLP could not meet the bound in its own model: no correction helps
-        prof = move.profile
         t_scaled = prof.duration / self.t_ref
         a = prof.qdd[1:-1] * self.a_scale
         if a.shape != (self.n - 1, 3):
@@ -567,7 +568,7 @@ class MoveProblem:
         (exact arrivals) in its info as band_wait_s [s]; other moves as they are."""
         if self.models.count == 1:
             return move
-        wait = worst_wait(self.models, self.exact_states(move),
+        wait = worst_wait(self.models, self.exact_states(move.profile, move.residual),
                           self.request.options.settle_tolerance_m)
         return replace(move, info={**move.info, "band_wait_s": wait,
                                    "band_models": self.models.count})
@@ -586,6 +587,12 @@ class MoveProblem:
            violation (MARGIN_RETRIES times).
 
         Velocity rows likewise join any stage whose move the validator finds too fast.
+        A stage without an answer to start from starts from `initial_guess` at any move time
+        from ruckig's: ruckig slowed down for the torque is only the torque rows'
+        linearisation point. The OCP reshapes the move to use the torque better, and starting
+        IPOPT at the slowed time (1.2-1.5x ruckig's, the optimum 1.0-1.25x) cost 100-150
+        iterations on such moves (the service bench's 100-hole plan: 4202 iterations in all,
+        2850 without; its fire times 0.54 s sooner over its 94 legs).
         """
         req = self.request
         lifted_kinds = {"torque", "position"}
@@ -614,7 +621,7 @@ class MoveProblem:
             try:
                 move, profile, info, w0, exc = self._attempt(
                     "linear", started, {**info0, "torque_margin": margin, "linear_rounds": rounds},
-                    w0, max(k, 1.0), self.linearization(iterate))
+                    w0, lin=self.linearization(iterate))
             except InfeasibleMotionError:
                 break
             if move is not None:
@@ -637,14 +644,13 @@ class MoveProblem:
             self.set_torque_margin(margin)
             extra = {**info0, "torque_margin": margin, "position_margin": self.position_margin}
             try:
-                move, profile, info, w, exc = self._attempt("exact", started, extra, w0,
-                                                            max(k, 1.0))
+                move, profile, info, w, exc = self._attempt("exact", started, extra, w0)
             except InfeasibleMotionError:
                 if w0 is None:
                     raise
                 # IPOPT failed from the last answer: start again from ruckig
                 move, profile, info, w, exc = self._attempt(
-                    "exact", started, {**extra, "restarted_from_ruckig": True}, None, max(k, 1.0))
+                    "exact", started, {**extra, "restarted_from_ruckig": True})
             if move is not None:
                 return move
             found = exc.report.violations
