@@ -52,8 +52,9 @@ from planner.validate import validate_trajectory
 logger = logging.getLogger(__name__)
 
 PARALLEL_MIN_LEGS = 48  # below this the pool's start-up costs more than it saves
-REPLAN_ROUNDS = 2  # re-plans of the legs whose true departure state makes them wait longer
-REPLAN_ABOVE_S = 0.01  # [s] ... by more than this
+REPLAN_ROUNDS = 2  # robust plans: re-plans of the legs whose true departure states make the
+# band's worst case wait longer
+REPLAN_ABOVE_S = 0.01  # [s] ... by more than this (nominal plans: one re-plan of such a leg)
 VALIDATION_STEP_S = 1e-2  # plus every breakpoint; each move passed it at 0.5 ms already
 
 Progress = Callable[[float], None]
@@ -140,37 +141,69 @@ def _plan_legs(requests: list[MoveRequest], backend: str, gen: int = 0) -> list 
 CANCEL_WAIT_S = 0.5  # a cancelled plan's running legs get this long before the pool is ended
 
 
-def _moves(requests, backend, deadline, progress) -> list:
-    """Every leg's Move, in order; in parallel over the cores for a large plan."""
+AHEAD_CHUNKS = 4  # chunks in flight per worker: a re-plan waits behind at most these
+
+
+def _moves(requests, backend, deadline, progress, check=None) -> list:
+    """Every leg's Move, in order; in parallel over the cores for a large plan.
+
+    check : callable(k, Move) -> MoveRequest or None, optional -- called in leg order as the
+        moves come in; a request it returns is planned in place of leg k (a re-plan, sent to
+        the pool ahead of the legs not yet sent, while the pool goes on with the others), and
+        check sees that move next
+    """
+    check = check or (lambda _k, _move: None)
     moves = []
     if len(requests) < PARALLEL_MIN_LEGS:
         for i, req in enumerate(requests):
-            if time.monotonic() > deadline:
-                raise PlanTimeoutError(
-                    "the plan ran past its time limit while timing moves",
-                    [{"stage": "moves", "legs_done": i}],
-                )
-            moves.append(plan_move(req, backend=backend))
+            while req is not None:
+                if time.monotonic() > deadline:
+                    raise PlanTimeoutError(
+                        "the plan ran past its time limit while timing moves",
+                        [{"stage": "moves", "legs_done": i}],
+                    )
+                move = plan_move(req, backend=backend)
+                req = check(i, move)
+            moves.append(move)
             progress(0.2 + 0.7 * (i + 1) / len(requests))
         return moves
     pool = _pool()
+    n_workers = pool._max_workers or 1
     # small chunks: the last ones finish close together (a move takes 10-50 ms; one more
     # round trip to a worker well under one)
-    size = max(2, math.ceil(len(requests) / (16 * (pool._max_workers or 1))))
+    size = max(2, math.ceil(len(requests) / (16 * n_workers)))
     chunks = [requests[i : i + size] for i in range(0, len(requests), size)]
     gen = workers.next_generation()
-    futures = [pool.submit(_plan_legs, c, backend, gen) for c in chunks]
+    futures: list = []  # every future sent, chunks and re-plans (to cancel them)
+    sent: list = []  # the chunks' futures, in order
+
+    def top_up() -> None:
+        while len(sent) < len(chunks) and len(sent) - len(done) < AHEAD_CHUNKS * n_workers:
+            sent.append(pool.submit(_plan_legs, chunks[len(sent)], backend, gen))
+            futures.append(sent[-1])
+
+    def result(fut) -> list:
+        try:
+            return fut.result(timeout=max(deadline - time.monotonic(), 0.0))
+        except TimeoutError as exc:
+            raise PlanTimeoutError(
+                "the plan ran past its time limit while timing moves",
+                [{"stage": "moves", "legs_done": len(moves)}],
+            ) from exc
+
+    done: list = []
     try:
-        for k, fut in enumerate(futures):
-            left = deadline - time.monotonic()
-            try:
-                moves.extend(fut.result(timeout=max(left, 0.0)))
-            except TimeoutError as exc:
-                raise PlanTimeoutError(
-                    "the plan ran past its time limit while timing moves",
-                    [{"stage": "moves", "legs_done": len(moves)}],
-                ) from exc
-            progress(0.2 + 0.7 * (k + 1) / len(futures))
+        top_up()
+        for c in range(len(chunks)):
+            legs = result(sent[c])
+            done.append(c)
+            top_up()
+            for move in legs:
+                while (again := check(len(moves), move)) is not None:
+                    futures.append(pool.submit(_plan_legs, [again], backend, gen))
+                    move = result(futures[-1])[0]
+                moves.append(move)
+            progress(0.2 + 0.7 * (c + 1) / len(chunks))
     except BaseException:
         _cancel_legs(futures, gen)
         raise
@@ -291,24 +324,16 @@ def plan(
     work.check_moves([r.distance for r in requests], request.limits,
                      len(seq) * gun.duration_s, request.budget)
     try:
-        moves = _moves(requests, opts.timing, deadline, progress)
-        targets = target_modes_batch(robot, np.array([m.request.target_q for m in moves]))
+        targets = target_modes_batch(robot, np.array([r.target_q for r in requests]))
+        carry = _Replanner(targets, ringing, gun, opts.settle_tolerance_m, len(seq))
+        # the true departure states are carried in leg order as the moves come in, and a leg
+        # whose true departure makes the arm wait longer than planned is planned again from
+        # it, while the pool goes on with the later legs
+        moves = _moves(requests, opts.timing, deadline, progress,
+                       carry.check if (opts.cancel_ringing and opts.timing == "ocp"
+                                       and band is None) else None)
         chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
-        replanned = 0
-        for _ in range(REPLAN_ROUNDS if opts.cancel_ringing and opts.timing == "ocp"
-                       and band is None else 0):
-            # legs whose true departure state makes the arm wait longer than planned
-            late = [k for k, a in enumerate(chain.arrivals[: len(seq)])
-                    if chain.settle_s[k] > moves[k].settle_time(opts.settle_tolerance_m)
-                    + REPLAN_ABOVE_S]
-            if not late or time.monotonic() > deadline:
-                break
-            again = _moves([replace_state(moves[k].request, chain.departures[k]) for k in late],
-                           opts.timing, deadline, lambda _f: None)
-            for k, m in zip(late, again, strict=True):
-                moves[k] = m
-            replanned += len(late)
-            chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
+        replanned = carry.replanned
         if opts.robust is not None:  # fire when the band's worst case is below tolerance
             zetas, stiff = opts.robust.corners(robot, gun.damping_ratio)
             dirs = np.array([v.push_direction for v in seq])
@@ -423,12 +448,21 @@ class SettleChain:
     settle_s: list
 
 
+def _departure(arrival, tm, settle: float, ringing, gun) -> np.ndarray:
+    """The state (6,) the next leg departs in: the arrival's free decay over the wait and the
+    blow train, plus the blows' ringing."""
+    zeta = gun.damping_ratio
+    sigma, wd = zeta * tm.omega, tm.omega * math.sqrt(1 - zeta**2)
+    ex, ev = free_vibration(arrival.eta, arrival.eta_dot, tm.omega, sigma, wd,
+                            settle + gun.duration_s)
+    return np.r_[tm.shapes @ ex, tm.shapes @ ev] + ringing
+
+
 def _settle_chain(moves, targets, ringing, gun, tolerance, waits=None) -> SettleChain:
     """Carry (d, d') leg to leg: each move's arrival from the state it truly starts in (its
     planned arrival mapped through its transition), the wait until the envelope is below the
     tolerance (or the given waits (holes,) [s]), the dwell's free decay plus the blows'
     ringing."""
-    zeta = gun.damping_ratio
     x = np.zeros(6)
     departures, arrivals, settles = [], [], []
     for k, move in enumerate(moves):
@@ -445,11 +479,37 @@ def _settle_chain(moves, targets, ringing, gun, tolerance, waits=None) -> Settle
                 [{"hole": k, "residual_tip_m": arrival.tip_amplitude}],
             )
         settles.append(settle)
-        sigma, wd = zeta * tm.omega, tm.omega * math.sqrt(1 - zeta**2)
-        ex, ev = free_vibration(arrival.eta, arrival.eta_dot, tm.omega, sigma, wd,
-                                settle + gun.duration_s)
-        x = np.r_[tm.shapes @ ex, tm.shapes @ ev] + ringing[k]
+        x = _departure(arrival, tm, settle, ringing[k], gun)
     return SettleChain(departures, arrivals, settles)
+
+
+class _Replanner:
+    """`_moves`'s check for nominal OCP plans: carries the true departure state leg by leg
+    (as `_settle_chain`) and asks for a leg again, once, from the state it truly departs in
+    when that makes the arm wait more than REPLAN_ABOVE_S longer than the leg planned."""
+
+    def __init__(self, targets, ringing, gun, tolerance: float, n_holes: int):
+        self.targets, self.ringing, self.gun = targets, ringing, gun
+        self.tolerance, self.n_holes = tolerance, n_holes
+        self.x = np.zeros(6)  # the departure state of the next leg to check
+        self.asked: set[int] = set()
+        self.replanned = 0
+
+    def check(self, k: int, move) -> MoveRequest | None:
+        tm = self.targets[k]
+        arrival = move.residual.from_departure(tm, move.request.current_state, self.x)
+        if k >= self.n_holes:  # the way back to the start
+            return None
+        settle = arrival.settle_time(self.tolerance)
+        if not math.isfinite(settle):
+            return None  # `_settle_chain` says why
+        if k not in self.asked and settle > (move.settle_time(self.tolerance)
+                                             + REPLAN_ABOVE_S):
+            self.asked.add(k)
+            self.replanned += 1
+            return replace_state(move.request, self.x)
+        self.x = _departure(arrival, tm, settle, self.ringing[k], self.gun)
+        return None
 
 
 def _timeline(seq, configs, moves, targets, chain: SettleChain, gun):
