@@ -201,3 +201,32 @@ def test_start_pool_starts_every_worker_with_its_solvers():
         assert all(count == variants for _, count in found)
     finally:
         planner_plan.shutdown_pool()
+
+
+@pytest.mark.parametrize("in_pool", [False, True])
+def test_a_leg_the_check_asks_for_again_is_planned_again_in_leg_order(in_pool):
+    """`_moves`'s check sees every leg in order, and the leg it asks for again (once here) is
+    replaced by the move of the request it returned, in process and in the pool."""
+    import time
+
+    from planner import plan as planner_plan
+    from planner.motion.request import MoveRequest
+
+    n = planner_plan.PARALLEL_MIN_LEGS + 2 if in_pool else 5
+    poses = ROBOT.home + np.linspace(0.0, 0.3, n + 1)[:, None] * np.array([1.0, -0.5, 0.5])
+    reqs = [MoveRequest(ROBOT, a, b, ROBOT.limits) for a, b in zip(poses[:-1], poses[1:],
+                                                                    strict=True)]
+    again = planner_plan.replace_state(reqs[2], np.full(6, 1e-4))
+    seen = []
+
+    def check(k, move):
+        seen.append(k)
+        return again if k == 2 and seen.count(2) == 1 else None
+
+    moves = planner_plan._moves(reqs, "ruckig", time.monotonic() + 120, lambda _f: None, check)
+    assert seen == [0, 1, 2] + list(range(2, n))
+    assert len(moves) == n
+    assert np.array_equal(moves[2].request.current_state, again.current_state)
+    for k in (0, 1, *range(3, n)):
+        assert np.array_equal(moves[k].request.target_q, reqs[k].target_q)
+        assert np.array_equal(moves[k].request.current_state, np.zeros(6))
