@@ -181,22 +181,6 @@ def _profile(problem, t_scaled: float, a: np.ndarray) -> Profile:
     return integrate(problem.q0, jerk, h)
 
 
-def _correct(problem, t_scaled: float, prof: Profile, state) -> None:
-    """Take the LP's modes along `prof` and correct its arrival model by what is left against
-    the exact arrival state (6,) of that move (as the NLP's model rounds do)."""
-    from planner.motion import ocp_model  # noqa: PLC0415
-    from planner.motion.ocp_modes import to_z  # noqa: PLC0415
-    from planner.motion.ocp_problem import _pairs  # noqa: PLC0415
-
-    a = prof.qdd[1:-1] * problem.a_scale
-    problem.set_path(prof)
-    model = problem._arrival_z(t_scaled, a)
-    tm, zeta = problem.tm, problem.request.options.zeta
-    p = tm.participation
-    exact = to_z(tm.omega, zeta, p @ state[:3], p @ state[3:])
-    problem.params[ocp_model.param_slices()["z_offset"]] += _pairs(exact - model) / problem.z_ref
-
-
 def fire_sooner(backend, move: Move, started: float) -> Move:
     """`move` (an OCP move that waits before its first blow), or a finer LP move that fires
     sooner under the model of record and holds every limit (module docstring)."""
@@ -266,7 +250,7 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
                 fire_at(float(t), PASSES)
     if found:  # one model round: the LP's modes along its best move, corrected to the exact
         fire, t_best, prof = min(found, key=lambda c: c[0])
-        _correct(problem, t_best, prof, residual_of(req, prof, tm).state)
+        problem.correct_to(prof, t_best, residual_of(req, prof, tm).state[None])
         forget()
         fire_at(t_best, PASSES)
     # the earliest firing that holds every limit (the validator's word), if sooner; after a

@@ -549,19 +549,24 @@ class MoveProblem:
         tip_nlp = info.get("residual_tip_nlp_m", 0.0)
         if tip_nlp > bound * (1 + SMOOTHING):
             return False  # the NLP could not meet the bound in its own model: no correction helps
-        t_scaled = prof.duration / self.t_ref
-        a = prof.qdd[1:-1] * self.a_scale
-        if a.shape != (self.n - 1, 3):
+        if prof.qdd.shape != (self.n + 1, 3):
             return False
-        self.set_path(prof)  # the NLP's modes along the move it now has
-        for m in range(self.models.count):
+        self.correct_to(prof, prof.duration / self.t_ref, states)
+        return True
+
+    def correct_to(self, prof: Profile, t_scaled: float, states: np.ndarray) -> None:
+        """Take the NLP's modes along `prof` (a move on this problem's grid, of time T~
+        `t_scaled`) and move each model's correction by what is left between that move's
+        arrival in the NLP's model and `states` (K, 6), its exact arrivals in the K models
+        (the model rounds; `fire_lp`'s, nominal only)."""
+        a = prof.qdd[1:-1] * self.a_scale
+        self.set_path(prof)
+        for m in range(len(states)):
             model = self._arrival_z(t_scaled, a, m)
             tm, zeta, x = self.models.targets[m], self.models.zetas[m], states[m]
             p = tm.participation
-            eta, eta_d = p @ x[:3], p @ x[3:]
-            exact = ocp_modes.to_z(tm.omega, zeta, eta, eta_d)
+            exact = ocp_modes.to_z(tm.omega, zeta, p @ x[:3], p @ x[3:])
             self.params[self._slices(m)[2]] += _pairs(exact - model) / self.z_ref
-        return True
 
     def band_info(self, move: Move) -> Move:
         """A robust move with the wait until the worst of its models is below the tolerance
