@@ -40,7 +40,12 @@ SMOOTHING = 0.02  # the residual bound is conservative by at most this fraction 
 SLACK_PRICE_S = 1.0  # [s] per tolerance of residual above the bound (an exact penalty)
 LINEAR_ROUNDS = 3  # re-linearisations of the torque rows before the exact NLP
 MARGIN_RETRIES = 2  # re-solves with a wider torque margin after a torque violation
-START_SLACK = 1.0  # the warm start may exceed jerk and acceleration limits by this factor
+# the warm start may exceed the jerk and acceleration limits by this factor: IPOPT restores
+# them from a start nearer the optimum's time (nominal moves: 1.2 against 1.0 took IPOPT's
+# iterations on 737 legs of four plans from 19,558 to 18,042 and fired 2.2 s sooner over
+# them; robust moves keep 1.0, see `solve_lazy_torque`)
+START_SLACK = 1.2
+ROBUST_START_SLACK = 1.0
 VELOCITY_NEAR = 0.9  # ruckig's peak |qd| / limit from which the velocity rows start in the NLP
 GUESS_CHUNK = 6  # move times of the warm start's grid tried at once
 MODEL_ROUNDS = 3  # re-solves with the NLP's vibration model corrected to the model of record
@@ -328,17 +333,20 @@ class MoveProblem:
         need = float((np.abs(d) / room).max())
         return 1.0 if need <= 1.0 else math.sqrt(need)
 
-    def initial_guess(self, lay: ocp_model.OcpLayout) -> tuple[np.ndarray, float]:
-        """ruckig's accelerations, slowed to T~ >= 1 and moved (least change of jerk) onto
+    def initial_guess(self, lay: ocp_model.OcpLayout, t_min: float = 1.0,
+                      ) -> tuple[np.ndarray, float]:
+        """ruckig's accelerations, slowed to T~ >= t_min and moved (least change of jerk) onto
         an exact, residual-free arrival, at the smallest T~ of a grid where that keeps the
-        jerk and acceleration within START_SLACK of the limits; -> (w0, T~)."""
+        jerk and acceleration within START_SLACK (robust: ROBUST_START_SLACK) of the limits;
+        -> (w0, T~)."""
         base = self._ruckig_on_grid()
         n = self.n
         t_top = self.t_max / self.t_ref
         grid = np.concatenate([np.linspace(1.0, 1.5, 26)[1:], np.linspace(1.5, t_top, 12)[1:]])
-        grid = grid[grid <= t_top]
+        grid = grid[(grid <= t_top) & (grid >= t_min)]
         if grid.size == 0:
-            grid = np.array([min(1.0, t_top)])
+            grid = np.array([min(max(t_min, 1.0), t_top)])
+        slack = START_SLACK if self.models.count == 1 else ROBUST_START_SLACK
         qinv = _jerk_metric_inverse(n)  # (3(n-1), 3(n-1))
         # the grid in chunks from the fastest: most moves find their start in the first one.
         # Two kinds of start at each T~: every mode cancelled on arrival, or the top mode left
@@ -365,7 +373,7 @@ class MoveProblem:
                 jerk = np.abs(np.diff(full, axis=1)) / (part / n)[:, None, None] / self.kappa
                 acc = np.abs(full) / (self.request.limits.acceleration * self.a_scale)
                 worst = np.maximum(jerk.max(axis=(1, 2)), acc.max(axis=(1, 2)))
-                for k in np.flatnonzero(worst <= START_SLACK):
+                for k in np.flatnonzero(worst <= slack):
                     wait = 0.0
                     for m, (gain, carried) in enumerate(maps):
                         z = carried[k] + a[k] @ gain[k]
@@ -432,9 +440,10 @@ class MoveProblem:
         return z[0, 0] + self.offset_z(m)
 
     # -- solving ------------------------------------------------------------------------------
-    def solve(self, torque: str, w0: np.ndarray | None = None, lin: np.ndarray | None = None):
+    def solve(self, torque: str, w0: np.ndarray | None = None, t_min: float = 1.0,
+              lin: np.ndarray | None = None):
         """One IPOPT solve -> (profile, info, w); raises InfeasibleMotionError on failure.
-        Without w0 the warm start is `initial_guess`; `lin` are the linearised torque
+        Without w0 the warm start is `initial_guess(t_min)`; `lin` are the linearised torque
         rows' parameters (torque "linear")."""
         k = self.models.count
         model = get_model(self.request.robot, self.n, self.velocity, torque, self.backend.ipopt,
@@ -444,7 +453,7 @@ class MoveProblem:
         lbx, ubx, lbg, ubg = self.bounds(lay)
         start_t = None
         if w0 is None:
-            w0, start_t = self.initial_guess(lay)
+            w0, start_t = self.initial_guess(lay, t_min)
         retried = False
         for opts in (self.backend.ipopt, self.backend.ipopt + self.backend.retry_ipopt):
             attempt = get_model(self.request.robot, self.n, self.velocity, torque, opts, k)
@@ -489,14 +498,14 @@ class MoveProblem:
         }
         return profile, info, w
 
-    def _attempt(self, torque: str, started: float, extra: dict, w0=None,
+    def _attempt(self, torque: str, started: float, extra: dict, w0=None, t_min: float = 1.0,
                  lin: np.ndarray | None = None):
         """One solve and its validation -> (Move or None, profile, info, w, LimitViolation or
         None). A velocity violation while the NLP has no velocity rows adds them and solves
         again, from the answer; other violations are returned for the caller's stage logic."""
         rounds = 0
         while True:
-            profile, info, w = self.solve(torque, w0, lin)
+            profile, info, w = self.solve(torque, w0, t_min, lin)
             info.update(extra)
             residual = residual_of(self.request, profile, self.tm)
             # the model round first: a move solved again is never validated (the validator
@@ -592,12 +601,14 @@ class MoveProblem:
            violation (MARGIN_RETRIES times).
 
         Velocity rows likewise join any stage whose move the validator finds too fast.
-        A stage without an answer to start from starts from `initial_guess` at any move time
-        from ruckig's: ruckig slowed down for the torque is only the torque rows'
+        A nominal stage without an answer to start from starts from `initial_guess` at any
+        move time from ruckig's: ruckig slowed down for the torque is only the torque rows'
         linearisation point. The OCP reshapes the move to use the torque better, and starting
         IPOPT at the slowed time (1.2-1.5x ruckig's, the optimum 1.0-1.25x) cost 100-150
         iterations on such moves (the service bench's 100-hole plan: 4202 iterations in all,
-        2850 without; its fire times 0.54 s sooner over its 94 legs).
+        2850 without; its fire times 0.54 s sooner over its 94 legs). A robust move starts at
+        the slowed time, as before: bench/robust.py's robust plan fired 4.6 % above the
+        tolerance that way and 5.3 % with the nominal start (the acceptance is 5 %).
         """
         req = self.request
         lifted_kinds = {"torque", "position"}
@@ -606,6 +617,7 @@ class MoveProblem:
         if not math.isfinite(k):  # gravity alone is near a limit on ruckig's path
             k = 1.0 + 1e-9  # torque rows from the start, no slowing down of the warm start
         w0, iterate = None, self.warm.time_scaled(max(k, 1.0))
+        t_start = 1.0 if self.models.count == 1 else max(k, 1.0)  # of a stage's first start
         need_exact = False
         if k <= 1.0:
             move, profile, info, w0, exc = self._attempt("none", started, {})
@@ -626,7 +638,7 @@ class MoveProblem:
             try:
                 move, profile, info, w0, exc = self._attempt(
                     "linear", started, {**info0, "torque_margin": margin, "linear_rounds": rounds},
-                    w0, lin=self.linearization(iterate))
+                    w0, t_start, self.linearization(iterate))
             except InfeasibleMotionError:
                 break
             if move is not None:
@@ -649,13 +661,14 @@ class MoveProblem:
             self.set_torque_margin(margin)
             extra = {**info0, "torque_margin": margin, "position_margin": self.position_margin}
             try:
-                move, profile, info, w, exc = self._attempt("exact", started, extra, w0)
+                move, profile, info, w, exc = self._attempt("exact", started, extra, w0,
+                                                            t_start)
             except InfeasibleMotionError:
                 if w0 is None:
                     raise
                 # IPOPT failed from the last answer: start again from ruckig
                 move, profile, info, w, exc = self._attempt(
-                    "exact", started, {**extra, "restarted_from_ruckig": True})
+                    "exact", started, {**extra, "restarted_from_ruckig": True}, None, t_start)
             if move is not None:
                 return move
             found = exc.report.violations
