@@ -6,12 +6,13 @@ carries the plan's fixed motion through N models drawn uniformly from the band (
 stiffness +-5 % per joint, zeta 0.015-0.03), each with its own modes along every move and its
 own ringing of the blows. Methods: the robust OCP (planned with the band, plan option
 `robust`: each move bounds its residual in the band's edge models too, `Band.ocp_models`, and
-each hole fires when the band's 16 corners and the nominal model are all below the tolerance),
+each hole fires when the band's `Band.firing_models` -- the nominal model, the 16 corners and
+the stiffness grid's inner points at the lowest damping -- are all below the tolerance),
 the nominal OCP (cancelling the carried ringing), the OCP from rest (first round), ruckig +
 wait, ZVD on modes 1 and 2 + wait, EI at the mean of modes 1-2 + wait. Every method but the
 robust OCP is planned nominally and shown with the nominal firing rule and with the band's
-worst-case firing rule (its motion fixed, each hole fires when the nominal model and the 16
-corners are below the tolerance: what `robust` gives these methods).
+worst-case firing rule (its motion fixed, each hole fires when every one of the firing models
+is below the tolerance: what `robust` gives these methods).
 
 Printed per method and rule: the planned cycle; the fraction of firings (holes x drawn models)
 whose tip envelope is above the tolerance at the planned fire time; and the cycle a
@@ -71,7 +72,7 @@ def main() -> None:
           f"{band.zeta_max}), tolerance {tol * 1e3:.2f} mm")
     print(f"{'method':10} {'rule':8} {'planned cycle':>14} {'fired above tol':>16} "
           f"{'gated cycle':>12} {'plan s':>7} {'replay s':>9}")
-    corner_z, corner_k = band.corners(robot, pattern.gun.damping_ratio)
+    corner_z, corner_k = band.firing_models(robot, pattern.gun.damping_ratio)
     for name in args.methods.split(","):
         robust_ocp = name == "ocp_robust"
         opts = PlanOptions(time_limit_s=3600, robust=band if robust_ocp else None,
@@ -85,7 +86,7 @@ def main() -> None:
         dirs = np.array([h.verdict.push_direction for h in res.holes])
         waits = np.array([h.fire_s - h.arrival_s for h in res.holes])
         # the nominal plan's motion with the band's worst-case firing rule: each hole fires
-        # when the nominal model and all 16 corners are below the tolerance (what the plan
+        # when every one of `Band.firing_models` is below the tolerance (what the plan
         # option `robust` does for every method but the OCP, which also plans for the band)
         rules = [("robust", waits, res.summary.cycle_time_s)] if robust_ocp else [
             ("nominal", waits, res.summary.cycle_time_s)]

@@ -8,7 +8,7 @@ model's own modes along every move (`dynamics.propagation`) and each model's own
 blows. Two firing rules:
 - planned: the gun fires when the plan said; the replay reports each model's tip envelope then;
 - gated: each hole fires when the envelope has decayed below the tolerance (a sensor-gated
-  cell, or the band's worst case when the models are its corners).
+  cell, or the band's worst case when the models are its `Band.firing_models`).
 """
 
 from __future__ import annotations
@@ -70,13 +70,27 @@ class Band:
         zetas = [zeta] + [self.zeta_min] * 8 + [self.zeta_max] * 8
         return np.array(zetas), np.vstack([robot.stiffness, stiff, stiff])
 
+    def firing_models(self, robot: RobotModel, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+        """The models whose worst case the firing rule takes: `corners` (first, in their
+        order), then at the band's lowest damping the stiffness band's face centres, edge
+        midpoints and centre (the 3^3 grid of -1, 0, +1 per joint, less its corners):
+        (zetas (36,), stiffnesses (36, 3)). The corners alone do not bound the band: at low
+        damping the phase of a cancellation leaves more inside the stiffness band than at
+        its corners (bench/robust.py's robust flat plan fired 4.97 % of its firings above the
+        tolerance over 200 draws with the corners' rule, its ten worst draws at zeta < 0.0165;
+        0.13 % with these models, the cycle 330.0 -> 350.1 s)."""
+        zetas, stiff = self.corners(robot, zeta)
+        signs = np.array([s for s in product((-1.0, 0.0, 1.0), repeat=3) if 0.0 in s])
+        inner = robot.stiffness * (1.0 + np.asarray(self.stiffness_rel) * signs)
+        return (np.r_[zetas, np.full(len(inner), self.zeta_min)], np.vstack([stiff, inner]))
+
     def ocp_models(self, robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
         """The models a robust OCP bounds the arrival residual in besides the nominal one, at
         the band's lowest damping (the slowest decay, the largest ringing): every stiffness at
         its low end, and every one at its high end, i.e. `corners` 1 and 8: (zetas (2,),
         stiffnesses (2, 3)). Both move every natural frequency the most, so the phase of
-        each mode's cancellation is bounded at the band's edges; the firing rule checks all
-        16 corners and the nominal model, bench/robust.py draws models inside the band. All
+        each mode's cancellation is bounded at the band's edges; the firing rule checks
+        `firing_models`, bench/robust.py draws models inside the band. All
         8 stiffness corners tried: 3x the solve time (1.4 s median over 40 moves of
         bench/ready_to_fire.py) for no shorter ready-to-fire at +-5 % (0.37 s against 0.34 s).
         """
@@ -133,7 +147,8 @@ def replay(robot: RobotModel, moves, configs, directions, gun, zetas, stiffnesse
     moves : the plan's Moves in order (one per hole, then any way back); configs (holes, 3)
     [rad] and directions (holes, 3) the poses and gun directions riveted at; settle_s (holes,)
     [s] the waits before each first blow, or None: each hole waits until every model's
-    envelope is below tolerance_m (with the corners: the band's worst-case firing rule)."""
+    envelope is below tolerance_m (with `Band.firing_models`: the band's worst-case firing
+    rule)."""
     zetas = np.asarray(zetas, dtype=float)
     stiffnesses = np.asarray(stiffnesses, dtype=float)
     n_models, n_holes = zetas.size, len(configs)

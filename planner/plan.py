@@ -335,7 +335,7 @@ def plan(
         chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
         replanned = carry.replanned
         if opts.robust is not None:  # fire when the band's worst case is below tolerance
-            zetas, stiff = opts.robust.corners(robot, gun.damping_ratio)
+            zetas, stiff = opts.robust.firing_models(robot, gun.damping_ratio)
             dirs = np.array([v.push_direction for v in seq])
             worst = replay(robot, moves, np.array(configs), dirs, gun, zetas, stiff,
                            opts.settle_tolerance_m)

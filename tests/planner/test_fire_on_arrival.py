@@ -88,7 +88,7 @@ def _assert_poses_agree(res):
         np.testing.assert_allclose(alts[h.verdict.branch], q_rivet, atol=1e-9)
 
 
-def test_replay_reproduces_the_plan_and_robust_plans_fire_below_every_corner():
+def test_replay_reproduces_the_plan_and_robust_plans_fire_below_every_firing_model():
     """The band's replay, given the nominal model, carries the plan's vibration exactly as
     the plan did (fire times and cycle); a robust plan's waits put every corner model below
     the tolerance at every first blow, and a nominal plan's do not."""
@@ -106,7 +106,7 @@ def test_replay_reproduces_the_plan_and_robust_plans_fire_below_every_corner():
         configs = np.array([h.verdict.q for h in res.holes])
         dirs = np.array([h.verdict.push_direction for h in res.holes])
         waits = np.array([h.fire_s - h.arrival_s for h in res.holes])
-        zetas, stiff = band.corners(ROBOT, pattern.gun.damping_ratio)
+        zetas, stiff = band.firing_models(ROBOT, pattern.gun.damping_ratio)
         results[name] = replay(ROBOT, moves, configs, dirs, pattern.gun, zetas, stiff, TOL,
                                waits)
         if name == "nominal":
@@ -196,3 +196,20 @@ def test_the_fine_lp_search_is_bounded_for_a_tiny_move_from_a_ringing(monkeypatc
     assert 0 < len(calls) <= cap
     assert fine.ready_time(TOL) <= coarse.ready_time(TOL) + 1e-12
     assert fine.residual.envelope(fine.settle_time(TOL)) <= TOL * (1 + 1e-6)
+
+
+def test_the_firing_models_are_the_corners_then_the_inner_grid_at_the_lowest_damping():
+    from planner.band import Band  # noqa: PLC0415
+
+    band = Band(stiffness_rel=(0.05, 0.08, 0.02), zeta_min=0.012, zeta_max=0.03)
+    cz, ck = band.corners(ROBOT, 0.02)
+    zetas, stiff = band.firing_models(ROBOT, 0.02)
+    assert zetas.shape == (36,) and stiff.shape == (36, 3)
+    np.testing.assert_array_equal(zetas[:17], cz)  # the OCP's edge models index the corners
+    np.testing.assert_array_equal(stiff[:17], ck)
+    assert np.all(zetas[17:] == 0.012)
+    rel = stiff[17:] / ROBOT.stiffness - 1.0
+    steps = np.round(rel / np.array([0.05, 0.08, 0.02])).astype(int)
+    np.testing.assert_allclose(rel, steps * np.array([0.05, 0.08, 0.02]), atol=1e-12)
+    grid = {tuple(s) for s in steps}
+    assert len(grid) == 19 and all(0 in s for s in grid)  # 27 grid points less the 8 corners
