@@ -325,7 +325,7 @@ def plan(
                      len(seq) * gun.duration_s, request.budget)
     try:
         targets = target_modes_batch(robot, np.array([r.target_q for r in requests]))
-        carry = _Replanner(targets, ringing, gun, opts.settle_tolerance_m, len(seq))
+        carry = _Replanner(targets, ringing, gun, opts.settle_tolerance_m, len(seq), deadline)
         # the true departure states are carried in leg order as the moves come in, and a leg
         # whose true departure makes the arm wait longer than planned is planned again from
         # it, while the pool goes on with the later legs
@@ -486,11 +486,13 @@ def _settle_chain(moves, targets, ringing, gun, tolerance, waits=None) -> Settle
 class _Replanner:
     """`_moves`'s check for nominal OCP plans: carries the true departure state leg by leg
     (as `_settle_chain`) and asks for a leg again, once, from the state it truly departs in
-    when that makes the arm wait more than REPLAN_ABOVE_S longer than the leg planned."""
+    when that makes the arm wait more than REPLAN_ABOVE_S longer than the leg planned (not
+    after the plan's deadline, `time.monotonic()`: the leg's move then stands)."""
 
-    def __init__(self, targets, ringing, gun, tolerance: float, n_holes: int):
+    def __init__(self, targets, ringing, gun, tolerance: float, n_holes: int,
+                 deadline: float = math.inf):
         self.targets, self.ringing, self.gun = targets, ringing, gun
-        self.tolerance, self.n_holes = tolerance, n_holes
+        self.tolerance, self.n_holes, self.deadline = tolerance, n_holes, deadline
         self.x = np.zeros(6)  # the departure state of the next leg to check
         self.asked: set[int] = set()
         self.replanned = 0
@@ -503,8 +505,8 @@ class _Replanner:
         settle = arrival.settle_time(self.tolerance)
         if not math.isfinite(settle):
             return None  # `_settle_chain` says why
-        if k not in self.asked and settle > (move.settle_time(self.tolerance)
-                                             + REPLAN_ABOVE_S):
+        late = settle > move.settle_time(self.tolerance) + REPLAN_ABOVE_S
+        if late and k not in self.asked and time.monotonic() < self.deadline:
             self.asked.add(k)
             self.replanned += 1
             return replace_state(move.request, self.x)
