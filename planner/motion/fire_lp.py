@@ -224,8 +224,9 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
                     solved[key] = None
                     break
                 prof = _profile(problem, t_scaled, a)
-                solved[key] = residual_of(req, prof, tm).settle_time(tol)
-                found.append((prof.duration + solved[key], t_scaled, prof))
+                arrival = residual_of(req, prof, tm)  # kept: the model round and finish
+                solved[key] = arrival.settle_time(tol)
+                found.append((prof.duration + solved[key], t_scaled, prof, arrival))
                 out = min(out, prof.duration + solved[key])
             if solved[key] is None or solved[key] == wait:
                 break  # the next pass would solve the same LP
@@ -249,22 +250,23 @@ def fire_sooner(backend, move: Move, started: float) -> Move:
             if 1.0 < t < top:
                 fire_at(float(t), PASSES)
     if found:  # one model round: the LP's modes along its best move, corrected to the exact
-        fire, t_best, prof = min(found, key=lambda c: c[0])
-        problem.correct_to(prof, t_best, residual_of(req, prof, tm).state[None])
+        fire, t_best, prof, arrival = min(found, key=lambda c: c[0])
+        problem.correct_to(prof, t_best, arrival.state[None])
         forget()
         fire_at(t_best, PASSES)
     # the earliest firing that holds every limit (the validator's word), if sooner; after a
     # torque violation the LP takes the torque linearised about that move, near its time
     for stage in ("free", "torque"):
         torque_hit = None
-        for fire, t_scaled, prof in sorted(found, key=lambda c: c[0])[:3]:
+        for fire, t_scaled, prof, arrival in sorted(found, key=lambda c: c[0])[:3]:
             if fire >= fire0:
                 break
             try:
                 return finish(req, prof, move.backend, "optimal_fine", started,
                               {**move.info, "fine_intervals": FINE_INTERVALS,
                                "fine_time_ratio": t_scaled, "coarse_fire_s": fire0,
-                               "fine_torque_rows": stage == "torque"}, tm)
+                               "fine_torque_rows": stage == "torque"}, tm,
+                              residual=arrival)
             except LimitViolation as exc:
                 if torque_hit is None and any(v.kind == "torque"
                                               for v in exc.report.violations):
