@@ -20,11 +20,6 @@ ROBOT = paper_robot()
 TOL = 5e-5
 
 
-def _ringing_requests(n, seed):
-    """Seeded 20-60 mm hops starting in the ringing a rivet's 20 blows left at the start."""
-    return ringing_hops(ROBOT, n, seed)
-
-
 def _check_against_scipy(move):
     """scipy's integration of the model of record (modes at q(t)) agrees with the move's
     arrival amplitude, and the envelope at the move's own fire time is below the tolerance."""
@@ -42,7 +37,7 @@ def test_ocp_moves_from_ringing_fire_below_the_tolerance_under_the_model_of_reco
     """Seeded moves from ringing states: the OCP is ready far sooner than ruckig-and-wait, and
     at its fire time (arrival + the plan's wait) scipy's integration of the model of record
     (modes at q(t)) puts the tip envelope below the tolerance."""
-    reqs = _ringing_requests(8, seed=3)
+    reqs = ringing_hops(ROBOT, 8, seed=3)
     ocp_ready, rk_ready = [], []
     for req in reqs:
         m = plan_move(req, "ocp")
@@ -129,7 +124,7 @@ def test_robust_moves_bound_the_residual_in_the_band_models_and_beat_nominal_off
     zetas, stiff = band.ocp_models(ROBOT)
     e = Gun().push_direction()
     robust_ready, nominal_ready = [], []
-    for req in _ringing_requests(4, seed=11):
+    for req in ringing_hops(ROBOT, 4, seed=11):
         def ringing(k, q=req.current_q):
             d, dd = impact_end_state(replace(ROBOT, stiffness=k), q[None], Gun(), e)
             return np.r_[d[0], dd[0]]
@@ -188,7 +183,7 @@ def test_the_fine_lp_search_is_bounded_for_a_tiny_move_from_a_ringing(monkeypatc
     real = fire_lp._Lp.solve
     monkeypatch.setattr(fire_lp._Lp, "solve",
                         lambda self, *a, **k: calls.append(1) or real(self, *a, **k))
-    base = _ringing_requests(1, seed=5)[0]
+    base = ringing_hops(ROBOT, 1, seed=5)[0]
     req = replace(base, target_q=base.current_q + 1e-9)
     coarse = plan_move(req, OcpBackend(fire_lp=False))
     fine = plan_move(req, OcpBackend())
