@@ -17,7 +17,8 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     MPLBACKEND=Agg \
     RIVETPLAN_DATA_DIR=/data \
     RIVETPLAN_HOST=0.0.0.0 \
-    RIVETPLAN_PORT=8000
+    RIVETPLAN_PORT=8000 \
+    RIVETPLAN_SOLVER_DIR=/opt/rivetplan/solvers
 
 WORKDIR /opt/rivetplan
 
@@ -35,7 +36,14 @@ COPY dynamics ./dynamics
 COPY planner ./planner
 COPY app ./app
 COPY examples ./examples
+# 3. the OCP's NLPs compiled to machine code (planner/motion/compiled.py): gcc for this step
+#    only, removed in the same layer; a plan loads them from RIVETPLAN_SOLVER_DIR
 RUN pip install -q --no-deps . \
+ && apt-get update -qq \
+ && apt-get install -y -qq --no-install-recommends gcc libc6-dev >/dev/null \
+ && rivetplan solvers compile --dir /opt/rivetplan/solvers \
+ && apt-get purge -y -qq gcc libc6-dev >/dev/null && apt-get autoremove -y -qq >/dev/null \
+ && rm -rf /var/lib/apt/lists/* \
  && groupadd --system --gid 10001 rivetplan \
  && useradd --system --uid 10001 --gid 10001 --home-dir /data --no-create-home rivetplan \
  && mkdir -p /data \

@@ -9,7 +9,7 @@ import sys
 
 from dynamics.errors import RivetplanError
 
-COMMANDS = ("pose", "map", "plan", "advise", "serve", "identify")
+COMMANDS = ("pose", "map", "plan", "advise", "serve", "identify", "solvers")
 
 
 def build_parser() -> argparse.ArgumentParser:

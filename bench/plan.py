@@ -17,6 +17,7 @@ from pathlib import Path
 from dynamics.robot import paper_robot
 from dynamics.vibration_map import default_map
 from planner.export import write
+from planner.motion import OcpBackend
 from planner.pattern import pattern_from_dict
 from planner.plan import plan
 from planner.request import PlanOptions, PlanRequest
@@ -53,6 +54,7 @@ def main() -> None:
         patterns["grid_1000"] = grid_pattern(1000)
     # warm-up: imports, solver builds, the process pool
     plan(PlanRequest.for_robot(robot, pattern_from_dict(grid_pattern(60))), robot, vmap)
+    print(OcpBackend().compiled_summary(robot))  # planner/motion/compiled.py
     stages = ("verdicts", "ordering", "moves", "dwell", "validation")
     print(f"{'pattern':13s} {'backend':7s} {'holes':>5s} {'planned':>7s} "
           + " ".join(f"{s:>10s}" for s in stages) + f" {'total s':>8s} {'cycle s':>8s}")

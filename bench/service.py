@@ -29,6 +29,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from dynamics.robot import paper_robot
+from planner.motion import OcpBackend
+
 ROOT = Path(__file__).resolve().parents[1]
 FLAT = json.loads((ROOT / "examples" / "flat_panel.json").read_text())
 
@@ -193,7 +196,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="rivetplan-bench-") as data_dir:
         proc, url = start_server(data_dir, args.workers)
         try:
-            print(f"server {url}, {os.cpu_count()} CPUs, timing {args.timing}\n")
+            print(f"server {url}, {os.cpu_count()} CPUs, timing {args.timing}")
+            print(OcpBackend().compiled_summary(paper_robot()) + "\n")  # the server's own dir
             plan_id = latency(url, args.repeats, args.timing)
             downloads(url, plan_id)
             load(url, args.clients, args.seconds, plan_id, args.timing)

@@ -71,6 +71,18 @@ def _index_raw(prefix: str) -> int:
     return next(i for i, ln in enumerate(LINES) if ln.startswith(prefix))
 
 
+def test_the_image_ships_the_compiled_nlps_where_plans_look_for_them():
+    """`rivetplan solvers compile --dir D` runs at build time (with gcc, removed in the same
+    layer) and RIVETPLAN_SOLVER_DIR is D."""
+    run = next(ln for ln in INSTRUCTIONS if "rivetplan solvers compile" in ln)
+    where = re.search(r"rivetplan solvers compile --dir (\S+)", run).group(1)
+    env = re.search(r"RIVETPLAN_SOLVER_DIR=(\S+)", DOCKERFILE)
+    assert env is not None and env.group(1) == where
+    layer = DOCKERFILE[DOCKERFILE.index("pip install -q --no-deps ."):]
+    layer = layer[: layer.index("groupadd")]
+    assert "install -y -qq --no-install-recommends gcc" in layer and "purge -y -qq gcc" in layer
+
+
 def test_no_stale_references():
     for ln in INSTRUCTIONS:
         if ln.startswith("COPY "):

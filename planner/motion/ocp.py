@@ -42,6 +42,7 @@ from dataclasses import dataclass, field, replace
 
 from dynamics.errors import RivetplanError
 from dynamics.robot import RobotModel
+from planner.motion import compiled
 from planner.motion.base import begin, finish, infeasible
 from planner.motion.fire_lp import fire_sooner
 from planner.motion.move import Move
@@ -50,6 +51,7 @@ from planner.motion.ocp_problem import (  # noqa: F401 -- re-exported for caller
     SMOOTHING,
     TORQUE_MODES,
     MoveProblem,
+    compiled_variant,
     get_model,
     integrate,
     project_terminal,
@@ -102,6 +104,33 @@ class OcpBackend:
             for torque in TORQUE_MODES:
                 for opts in (self.ipopt, self.ipopt + self.retry_ipopt):
                     get_model(robot, self.n_intervals, velocity, torque, opts)
+
+    def compiled_variants(self) -> list[tuple[bool, str]]:
+        """(velocity rows, torque mode) of the NLPs that load a compiled library when there
+        is one (`ocp_problem.compiled_variant`)."""
+        return [(v, t) for v in (False, True) for t in TORQUE_MODES
+                if compiled_variant(t, self.ipopt)]
+
+    def compiled_summary(self, robot: RobotModel) -> str:
+        """One line for benches and logs: how many of `compiled_variants` load a library."""
+        done = sum(compiled.is_compiled(get_model(robot, self.n_intervals, v, t, self.ipopt).solver)
+                   for v, t in self.compiled_variants())
+        return (f"OCP NLPs compiled: {done} of {len(self.compiled_variants())} "
+                f"({compiled.solver_dir()})")
+
+    def compile(self, robot: RobotModel, directory=None, jobs: int = 1) -> list[tuple]:
+        """Compile every NLP of `compiled_variants` into the solver directory (those already
+        there are kept; `planner.motion.compiled`), `jobs` gcc at once;
+        -> [(velocity, torque, library path)]."""
+        from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415 -- this use only
+
+        solvers = [(v, t, get_model(robot, self.n_intervals, v, t, self.ipopt,
+                                    compiled=False).solver)
+                   for v, t in self.compiled_variants()]
+        with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:  # gcc runs outside the GIL
+            paths = list(pool.map(lambda s: compiled.compile_solver(s[2], directory), solvers))
+        _MODELS.clear()  # built again on next use, from the libraries
+        return [(v, t, path) for (v, t, _), path in zip(solvers, paths, strict=True)]
 
     def plan(self, request: MoveRequest) -> Move:
         started, rest = begin(request, self.name)

@@ -85,6 +85,7 @@ import numpy as np
 
 from dynamics.rigid_body import casadi_dynamics
 from dynamics.robot import RobotModel
+from planner.motion import compiled as compiled_nlp
 
 logger = logging.getLogger(__name__)
 
@@ -274,13 +275,15 @@ def torque_points(n: int) -> np.ndarray:
 def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
           ipopt_options: dict | None = None, exact_torque_hessian: bool = False,
           linear_torque: bool = False, n_models: int = 1, two_row_jerk: bool = False,
-          ) -> OcpModel:
+          compiled: bool = False) -> OcpModel:
     """Build the parametric NLP (module docstring) for `robot` with `n` intervals; `velocity`
     and `torque` include those constraint groups. With `linear_torque` the torque rows are
     M_j qdd_j + b_j at the `torque_points`, M_j (3, 3) and b_j (3,) parameters appended to p
     (12 per point, row-major M then b): the dynamics linearised about a previous iterate.
     With `n_models` > 1 the residual bound holds in n_models - 1 further models too (a band's,
-    `model_params` each, before the linearised rows), each with its own Z and bound row."""
+    `model_params` each, before the linearised rows), each with its own Z and bound row.
+    With `compiled` the solver's functions come from their compiled library where there is
+    one (`planner.motion.compiled`)."""
     started = time.perf_counter()
     linear = torque and linear_torque
     lay = layout(n, velocity, torque, linear, n_models, two_row_jerk)
@@ -434,6 +437,8 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
         opts["hess_lag"] = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess],
                                        ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": objective, "g": g}, opts)
+    if compiled:  # the same functions as machine code, where `rivetplan solvers compile` ran
+        solver = compiled_nlp.load(solver, opts)
     residual = ca.Function("residual", [w, p], [tip, energy])
     model = OcpModel(solver, residual, lay, time.perf_counter() - started)
     logger.info("built the OCP (N = %d, velocity %s, torque %s, %d models: %d variables, %d "

@@ -89,25 +89,40 @@ def _mapped_dynamics(robot: RobotModel, n: int):
 TORQUE_MODES = ("none", "linear", "exact")
 
 
+def compiled_variant(torque: str, ipopt: tuple = (), models: int = 1) -> bool:
+    """Whether get_model loads this variant's compiled library when there is one
+    (`planner.motion.compiled`): the nominal NLPs without the exact torque rows and with the
+    default options, i.e. nearly every solve (the 100-hole grid: 105 of 105; the flat
+    example: 256 of 256), and whose functions do not depend on the robot (the modes and the
+    linearised torque rows are parameters). The others are interpreted."""
+    return torque != "exact" and not ipopt and models == 1
+
+
 def get_model(robot: RobotModel, n: int, velocity: bool, torque: str,
-              ipopt: tuple = (), models: int = 1) -> ocp_model.OcpModel:
+              ipopt: tuple = (), models: int = 1, compiled: bool | None = None,
+              ) -> ocp_model.OcpModel:
     """The cached NLP for this robot's rigid-body dynamics, grid size, constraint groups and
     IPOPT options (built on first use in each process). torque: "none", "linear" (the torque
     rows linearised about an iterate, parameters) or "exact" (the CasADi dynamics, lifted
     knot states). The pseudo-option "exact_torque_hessian" gives the exact variant the
     torque rows' curvature in its Hessian, "two_row_jerk" the jerk limit as two linear rows
     (`ocp_model.build`). models > 1: the robust variant (the residual
-    bounded in models - 1 further models, `ocp_model.build`)."""
+    bounded in models - 1 further models, `ocp_model.build`). compiled: load the compiled
+    library if there is one (default `compiled_variant`); False builds the interpreted NLP
+    (not cached: what `rivetplan solvers compile` compiles)."""
+    use = compiled_variant(torque, ipopt, models) if compiled is None else compiled
     key = (_dynamics_key(robot), n, velocity, torque, ipopt, models)
-    model = _MODELS.get(key)
+    model = _MODELS.get(key) if compiled is not False else None
     if model is None:
         opts = dict(ipopt)
         exact = bool(opts.pop("exact_torque_hessian", False))
         two_row_jerk = bool(opts.pop("two_row_jerk", False))
-        model = _MODELS[key] = ocp_model.build(
+        model = ocp_model.build(
             robot, n, velocity, torque != "none", opts, exact, linear_torque=torque == "linear",
-            n_models=models, two_row_jerk=two_row_jerk,
+            n_models=models, two_row_jerk=two_row_jerk, compiled=use,
         )
+        if compiled is not False:
+            _MODELS[key] = model
     return model
 
 

@@ -1,0 +1,43 @@
+"""`rivetplan solvers`: compile the OCP's NLPs to machine code (`planner.motion.compiled`), or
+list which are compiled. Plans load the compiled ones from the solver directory."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from dynamics.robot import paper_robot
+from planner.motion import OcpBackend
+from planner.motion import compiled as compiled_nlp
+from planner.motion.ocp_problem import get_model
+
+
+def register(sub) -> None:
+    p = sub.add_parser("solvers", help="compile the OCP's NLPs (gcc), or list the compiled ones")
+    p.add_argument("action", choices=("compile", "status"))
+    p.add_argument("--dir", type=Path, default=None,
+                   help=f"solver directory (default ${compiled_nlp.ENV}, else the user's cache)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="gcc runs at once")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    backend, robot = OcpBackend(), paper_robot()
+    directory = args.dir or compiled_nlp.solver_dir()
+    rows = []
+    if args.action == "compile":
+        started = time.perf_counter()
+        for velocity, torque, path in backend.compile(robot, directory, args.jobs):
+            rows.append({"velocity_rows": velocity, "torque": torque, "library": str(path)})
+        print(json.dumps({"directory": str(directory), "compiled": rows,
+                          "seconds": round(time.perf_counter() - started, 1)}, indent=2))
+        return 0
+    for velocity, torque in backend.compiled_variants():
+        solver = get_model(robot, backend.n_intervals, velocity, torque, compiled=False).solver
+        path = compiled_nlp.library(solver, directory)
+        rows.append({"velocity_rows": velocity, "torque": torque, "library": str(path),
+                     "compiled": path.is_file()})
+    print(json.dumps({"directory": str(directory), "nlps": rows}, indent=2))
+    return 0 if all(r["compiled"] for r in rows) else 1
