@@ -28,6 +28,7 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_JOINT_NAMES | the robot model's (j1,j2,j3) | joint names of the downloads, `a,b,c` |
 | RIVETPLAN_BASE_FRAME | base_link | frame_id of the joint_trajectory download's header |
 | RIVETPLAN_MAX_CANDIDATES | 5000 | placement advice over more candidate frames gets 413 too_large |
+| RIVETPLAN_SOLVER_DIR | ~/.cache/rivetplan/solvers | compiled OCP NLPs (`rivetplan solvers`) |
 """
 
 from __future__ import annotations

@@ -742,13 +742,15 @@ def project_terminal(jerk: np.ndarray, h: float, distance: np.ndarray) -> np.nda
 
 
 def integrate(q0: np.ndarray, jerk: np.ndarray, h: float) -> Profile:
-    """Profile from rest at q0 (3,) [rad] with jerk (n, 3) [rad/s^3] on intervals of h [s]."""
+    """Profile from rest at q0 (3,) [rad] with jerk (n, 3) [rad/s^3] on intervals of h [s].
+
+    Knot by knot, qdd_{k+1} = qdd_k + h j_k, qd_{k+1} = qd_k + h (qdd_k + h j_k / 2) and
+    q_{k+1} = q_k + h (qd_k + h (qdd_k / 2 + h j_k / 6)): three running sums (the fine LP's
+    48-interval moves made a Python loop over the knots 5 % of a plan's time)."""
     n = jerk.shape[0]
-    q, qd, qdd = np.zeros((n + 1, 3)), np.zeros((n + 1, 3)), np.zeros((n + 1, 3))
-    q[0] = q0
-    for k in range(n):
-        j = jerk[k]
-        q[k + 1] = q[k] + h * (qd[k] + h * (qdd[k] / 2 + h * j / 6))
-        qd[k + 1] = qd[k] + h * (qdd[k] + h * j / 2)
-        qdd[k + 1] = qdd[k] + h * j
+    zero = np.zeros((1, 3))
+    qdd = np.concatenate([zero, np.cumsum(h * jerk, axis=0)])
+    qd = np.concatenate([zero, np.cumsum(h * (qdd[:-1] + h * jerk / 2), axis=0)])
+    q = np.asarray(q0, dtype=float) + np.concatenate(
+        [zero, np.cumsum(h * (qd[:-1] + h * (qdd[:-1] / 2 + h * jerk / 6)), axis=0)])
     return Profile(np.arange(n + 1) * h, q, qd, qdd, jerk.copy())

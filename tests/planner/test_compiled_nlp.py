@@ -89,3 +89,23 @@ def test_only_the_robot_independent_nominal_nlps_are_compiled():
     variants = OcpBackend().compiled_variants()
     assert variants == [(False, "none"), (False, "linear"), (True, "none"), (True, "linear")]
     assert OcpBackend(ipopt=(("ipopt.tol", 1e-6),)).compiled_variants() == []
+
+
+def test_the_solvers_command_lists_what_is_compiled(solver_dir, monkeypatch, capsys):
+    """`rivetplan solvers status`: the four NLPs, none compiled in an empty directory (exit
+    1), then the one compiled here found (-O0: the same code path, compiled in seconds)."""
+    import json
+
+    import app.cli as cli
+
+    monkeypatch.setattr(cli, "COMMANDS", ("solvers",))
+    assert cli.main(["solvers", "status", "--dir", str(solver_dir)]) == 1
+    rows = json.loads(capsys.readouterr().out)["nlps"]
+    assert [(r["velocity_rows"], r["torque"], r["compiled"]) for r in rows] == [
+        (False, "none", False), (False, "linear", False), (True, "none", False),
+        (True, "linear", False)]
+    compiled.compile_solver(get_model(ROBOT, N, False, "none", compiled=False).solver,
+                            solver_dir, flags=("-O0",))
+    assert cli.main(["solvers", "status", "--dir", str(solver_dir)]) == 1
+    rows = json.loads(capsys.readouterr().out)["nlps"]
+    assert [r["compiled"] for r in rows] == [True, False, False, False]
