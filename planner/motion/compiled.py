@@ -1,13 +1,14 @@
 """The OCP's NLP functions compiled to machine code, kept on disk between processes.
 
-IPOPT spends a third of each OCP iteration in CasADi's SX virtual machine, evaluating the
-constraint Jacobian and the Hessian of the Lagrangian (callgrind, 10 legs of the 100-hole grid:
-the functions 36 % of IPOPT's instructions, MUMPS 44 %). The same functions generated as C
-and compiled with gcc -O1 take 31 % fewer of IPOPT's instructions in all (810 M -> 554 M on
-those legs), with the same iterates. Compiling one NLP takes 25-50 s here, so it is never done
-while planning: `rivetplan solvers compile` (the container does it when its image is built)
-writes one shared library per NLP into the solver directory, and a process that builds an NLP
-whose library is there loads it instead of interpreting the functions.
+IPOPT evaluates the constraint Jacobian and the Hessian of the Lagrangian at every iteration,
+by default in CasADi's SX virtual machine. The same functions generated as C and compiled with
+gcc -O1 give the same iterates in less time: `python bench/compiled.py` (a plan's own legs,
+compiled and interpreted alternating leg by leg) measures how much. Compiling one NLP takes
+25-50 s on this 2-core machine, so it is never done while planning: `rivetplan solvers
+compile` (the container does it when its image is built) writes one shared library per NLP
+into the solver directory, and a process that builds an NLP whose library is there loads it
+instead of interpreting the functions. -O0 compiles in seconds but ran no faster than the
+virtual machine here.
 
 The directory is `RIVETPLAN_SOLVER_DIR`, default `$XDG_CACHE_HOME/rivetplan/solvers`
 (`~/.cache/...`). A library is named by a hash of the NLP's functions (their CasADi
@@ -32,7 +33,7 @@ from dynamics.errors import RivetplanError
 logger = logging.getLogger(__name__)
 
 ENV = "RIVETPLAN_SOLVER_DIR"
-FLAGS = ("-O1",)  # -O0 compiles in 4 s but runs no faster than the SX virtual machine
+FLAGS = ("-O1",)
 COMPILE_TIMEOUT_S = 1800.0
 
 
