@@ -199,7 +199,9 @@ class Store:
         self.engine = make_engine(url)
         try:
             Base.metadata.create_all(self.engine)
-        except (exc.OperationalError, exc.ProgrammingError):  # another worker made it first
+        except exc.DatabaseError:  # another worker or server made it first: it is there now
+            # (PostgreSQL: two CREATE TABLEs at once fail the later one with a unique
+            # violation in pg_type, an IntegrityError; SQLite: "table already exists")
             Base.metadata.create_all(self.engine)
         self._add_owner_column()
         self._session = sessionmaker(self.engine, expire_on_commit=False)

@@ -77,6 +77,32 @@ def test_a_plan_survives_a_new_store_on_the_same_database(store_url, plan_trajec
     assert again.get("nope") is None
 
 
+def test_a_store_opens_when_another_server_creates_its_tables_at_the_same_moment(
+        tmp_path, monkeypatch):
+    """Two servers starting on one new PostgreSQL database: the later CREATE TABLE fails with
+    a unique violation in pg_type (an IntegrityError; seen in CI). The store then finds the
+    tables the other made instead of refusing to start."""
+    from sqlalchemy import exc
+
+    import app.store as store_module
+
+    real = store_module.Base.metadata.create_all
+    calls = []
+
+    def racing(engine, *args, **kwargs):
+        calls.append(engine)
+        real(engine, *args, **kwargs)  # the other server's tables, then our CREATE fails
+        if len(calls) == 1:
+            raise exc.IntegrityError("CREATE TABLE plans", {}, Exception(
+                'duplicate key value violates unique constraint "pg_type_typname_nsp_index"'))
+
+    monkeypatch.setattr(store_module.Base.metadata, "create_all", racing)
+    store = Store(f"sqlite:///{tmp_path / 'plans.sqlite3'}")
+    store.add_done("p1", datetime.now(UTC), REQUEST, 1, 60.0, RESULT, b"x")
+    assert store.get("p1").status == "done" and len(calls) == 2
+    store.close()
+
+
 def test_sqlite_runs_in_wal_mode(tmp_path):
     path = tmp_path / "plans.sqlite3"
     store = Store(f"sqlite:///{path}")
