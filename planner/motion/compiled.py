@@ -4,7 +4,7 @@ IPOPT evaluates the constraint Jacobian and the Hessian of the Lagrangian at eve
 by default in CasADi's SX virtual machine. The same functions generated as C and compiled with
 gcc -O1 give the same iterates in less time: `python bench/compiled.py` (a plan's own legs,
 compiled and interpreted alternating leg by leg) measures how much. Compiling one NLP takes
-25-50 s on this 2-core machine, so it is never done while planning: `rivetplan solvers
+23-52 s on this 2-core machine, so it is never done while planning: `rivetplan solvers
 compile` (the container does it when its image is built) writes one shared library per NLP
 into the solver directory, and a process that builds an NLP whose library is there loads it
 instead of interpreting the functions. -O0 compiles in seconds but ran no faster than the
