@@ -35,7 +35,7 @@ def run(args) -> int:
                           "seconds": round(time.perf_counter() - started, 1)}, indent=2))
         return 0
     for velocity, torque in backend.compiled_variants():
-        solver = get_model(robot, backend.n_intervals, velocity, torque, compiled=False).solver
+        solver = get_model(robot, backend.n_intervals, velocity, torque, interpreted=True).solver
         path = compiled_nlp.library(solver, directory)
         rows.append({"velocity_rows": velocity, "torque": torque, "library": str(path),
                      "compiled": path.is_file()})

@@ -125,7 +125,7 @@ class OcpBackend:
         from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415 -- this use only
 
         solvers = [(v, t, get_model(robot, self.n_intervals, v, t, self.ipopt,
-                                    compiled=False).solver)
+                                    interpreted=True).solver)
                    for v, t in self.compiled_variants()]
         with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:  # gcc runs outside the GIL
             paths = list(pool.map(lambda s: compiled.compile_solver(s[2], directory), solvers))

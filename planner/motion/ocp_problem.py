@@ -99,7 +99,7 @@ def compiled_variant(torque: str, ipopt: tuple = (), models: int = 1) -> bool:
 
 
 def get_model(robot: RobotModel, n: int, velocity: bool, torque: str,
-              ipopt: tuple = (), models: int = 1, compiled: bool | None = None,
+              ipopt: tuple = (), models: int = 1, interpreted: bool = False,
               ) -> ocp_model.OcpModel:
     """The cached NLP for this robot's rigid-body dynamics, grid size, constraint groups and
     IPOPT options (built on first use in each process). torque: "none", "linear" (the torque
@@ -107,21 +107,21 @@ def get_model(robot: RobotModel, n: int, velocity: bool, torque: str,
     knot states). The pseudo-option "exact_torque_hessian" gives the exact variant the
     torque rows' curvature in its Hessian, "two_row_jerk" the jerk limit as two linear rows
     (`ocp_model.build`). models > 1: the robust variant (the residual
-    bounded in models - 1 further models, `ocp_model.build`). compiled: load the compiled
-    library if there is one (default `compiled_variant`); False builds the interpreted NLP
-    (not cached: what `rivetplan solvers compile` compiles)."""
-    use = compiled_variant(torque, ipopt, models) if compiled is None else compiled
+    bounded in models - 1 further models, `ocp_model.build`). A `compiled_variant` loads its
+    compiled library where there is one; `interpreted` builds a fresh interpreted NLP, not
+    cached (what `rivetplan solvers compile` compiles)."""
     key = (_dynamics_key(robot), n, velocity, torque, ipopt, models)
-    model = _MODELS.get(key) if compiled is not False else None
+    model = None if interpreted else _MODELS.get(key)
     if model is None:
         opts = dict(ipopt)
         exact = bool(opts.pop("exact_torque_hessian", False))
         two_row_jerk = bool(opts.pop("two_row_jerk", False))
         model = ocp_model.build(
             robot, n, velocity, torque != "none", opts, exact, linear_torque=torque == "linear",
-            n_models=models, two_row_jerk=two_row_jerk, compiled=use,
+            n_models=models, two_row_jerk=two_row_jerk,
+            compiled=not interpreted and compiled_variant(torque, ipopt, models),
         )
-        if compiled is not False:
+        if not interpreted:
             _MODELS[key] = model
     return model
 

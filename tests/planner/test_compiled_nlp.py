@@ -44,7 +44,7 @@ def test_a_compiled_nlp_plans_the_same_moves_as_the_interpreted_one(solver_dir):
     assert not any(m.info.get("velocity_constraints") for m in interpreted)
     originals = {}
     for torque in ("none", "linear"):
-        originals[torque] = get_model(ROBOT, N, False, torque, compiled=False).solver
+        originals[torque] = get_model(ROBOT, N, False, torque, interpreted=True).solver
         path = compiled.compile_solver(originals[torque], solver_dir, flags=("-O0",))
         assert path.is_file() and path.parent == solver_dir
     _MODELS.clear()
@@ -60,16 +60,16 @@ def test_a_compiled_nlp_plans_the_same_moves_as_the_interpreted_one(solver_dir):
 
 
 def test_each_nlp_has_its_own_library_and_a_missing_one_is_interpreted(solver_dir):
-    small = get_model(ROBOT, N, False, "none", compiled=False).solver
-    wider = get_model(ROBOT, N, True, "none", compiled=False).solver
+    small = get_model(ROBOT, N, False, "none", interpreted=True).solver
+    wider = get_model(ROBOT, N, True, "none", interpreted=True).solver
     assert compiled.key(small) != compiled.key(wider)
     assert compiled.key(small) == compiled.key(get_model(ROBOT, N, False, "none",
-                                                         compiled=False).solver)
+                                                         interpreted=True).solver)
     assert compiled.load(small, {}) is small  # nothing compiled yet
 
 
 def test_a_damaged_library_is_interpreted_not_loaded(solver_dir, caplog):
-    small = get_model(ROBOT, N, False, "none", compiled=False).solver
+    small = get_model(ROBOT, N, False, "none", interpreted=True).solver
     compiled.library(small, solver_dir).write_bytes(b"not a shared library")
     with caplog.at_level("WARNING"):
         assert compiled.load(small, {}) is small
@@ -78,7 +78,7 @@ def test_a_damaged_library_is_interpreted_not_loaded(solver_dir, caplog):
 
 
 def test_gcc_failing_is_a_typed_error(solver_dir):
-    small = get_model(ROBOT, N, False, "none", compiled=False).solver
+    small = get_model(ROBOT, N, False, "none", interpreted=True).solver
     with pytest.raises(compiled.CompileError) as err:
         compiled.compile_solver(small, solver_dir, flags=("-fno-such-flag-rivetplan",))
     assert err.value.details[0]["command"][0] == "gcc"
@@ -104,7 +104,7 @@ def test_the_solvers_command_lists_what_is_compiled(solver_dir, monkeypatch, cap
     assert [(r["velocity_rows"], r["torque"], r["compiled"]) for r in rows] == [
         (False, "none", False), (False, "linear", False), (True, "none", False),
         (True, "linear", False)]
-    compiled.compile_solver(get_model(ROBOT, N, False, "none", compiled=False).solver,
+    compiled.compile_solver(get_model(ROBOT, N, False, "none", interpreted=True).solver,
                             solver_dir, flags=("-O0",))
     assert cli.main(["solvers", "status", "--dir", str(solver_dir)]) == 1
     rows = json.loads(capsys.readouterr().out)["nlps"]
