@@ -190,6 +190,18 @@ class MotionVibration:
         return np.where((tau <= 0)[:, None], self.x[k], out)
 
 
+def _pieces(robot: RobotModel, zeta: float, profile, dq_piece: float, max_piece_s: float,
+            stiffness=None):
+    """The frozen pieces of `profile`: (boundaries (P + 1,) [s], qdd there (P + 1, 3),
+    the pieces' modes, their transitions), P >= 1."""
+    knots = np.asarray(profile.knots, dtype=float)
+    t = refine_knots(knots, profile.evaluate(knots)[0], dq_piece, max_piece_s)
+    mid = 0.5 * (t[:-1] + t[1:])
+    q, _, qdd, _ = profile.evaluate(np.r_[t, mid])  # one evaluation: boundaries, mid-times
+    modes = pose_modes(robot, q[t.size :], stiffness)
+    return t, qdd[: t.size], modes, piece_transitions(modes, zeta, np.diff(t))
+
+
 def motion_vibration(robot: RobotModel, zeta: float, profile, x0=None,
                      dq_piece: float = DQ_PIECE_RAD, stiffness=None,
                      max_piece_s: float = MAX_PIECE_S) -> MotionVibration:
@@ -202,12 +214,7 @@ def motion_vibration(robot: RobotModel, zeta: float, profile, x0=None,
         modes = pose_modes(robot, q, stiffness)
         return MotionVibration(knots[:1].copy(), x0[None, :].copy(), modes, qdd, zeta,
                                np.eye(6))
-    q_k = profile.evaluate(knots)[0]
-    t = refine_knots(knots, q_k, dq_piece, max_piece_s)
-    qdd = profile.evaluate(t)[2]
-    mid = 0.5 * (t[:-1] + t[1:])
-    modes = pose_modes(robot, profile.evaluate(mid)[0], stiffness)
-    tr = piece_transitions(modes, zeta, np.diff(t))
+    t, qdd, modes, tr = _pieces(robot, zeta, profile, dq_piece, max_piece_s, stiffness)
     x, total = propagate(tr, qdd, x0)
     return MotionVibration(t, x, modes, qdd, zeta, total)
 

@@ -172,16 +172,18 @@ def _casadi_cached(key: _RobotKey) -> CasadiDynamics:
 def mass_and_jacobian(robot: RobotModel, q) -> tuple[np.ndarray, np.ndarray]:
     """M(q) [kg m^2] and the tool point's J(q) [m/rad], each (n, 3, 3), for poses q (n, 3)
     [rad], from the CasADi twin mapped over the stack (equal to the numpy ones to rounding,
-    ~15x faster for the small stacks of one move)."""
+    ~15x faster for the small stacks of one move; both from one function, one call)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
-    m_fn, j_fn = _mapped_mass_jacobian(_RobotKey(robot), q.shape[0])
     n = q.shape[0]
-    mass = m_fn(q.T).full().reshape(3, n, 3).transpose(1, 0, 2)
-    jac = j_fn(q.T).full().reshape(3, n, 3).transpose(1, 0, 2)
+    mass, jac = _mapped_mass_jacobian(_RobotKey(robot), n)(q.T)
+    mass = mass.full().reshape(3, n, 3).transpose(1, 0, 2)
+    jac = jac.full().reshape(3, n, 3).transpose(1, 0, 2)
     return 0.5 * (mass + np.swapaxes(mass, 1, 2)), jac
 
 
 @lru_cache(maxsize=64)
-def _mapped_mass_jacobian(key: _RobotKey, n: int):
+def _mapped_mass_jacobian(key: _RobotKey, n: int) -> ca.Function:
     dyn = _casadi_cached(key)
-    return dyn.mass_matrix.map(n), dyn.jacobian.map(n)
+    q = ca.SX.sym("q", 3)
+    both = ca.Function("mass_jacobian", [q], [dyn.mass_matrix(q), dyn.jacobian(q)])
+    return both.map(n)

@@ -33,7 +33,6 @@ from dataclasses import replace
 
 import highspy
 import numpy as np
-from scipy import sparse
 
 from dynamics.errors import LimitViolation
 from planner.motion.base import finish
@@ -51,6 +50,7 @@ DIRECTIONS = 16  # projections bounding each |z_i| (conservative by 1 - cos(pi /
 TORQUE_MARGIN = 0.03  # the LP's linearised torque rows sit this far (relative) inside
 MIN_WAIT_S = 0.05  # [s] below this wait the LPs' cost outweighs what they save (bench/cycle.py)
 PASSES = 2  # LPs per move time (each at the weights of the wait the last one needed)
+_COLWISE, _MINIMIZE = int(highspy.MatrixFormat.kColwise), int(highspy.ObjSense.kMinimize)
 
 
 def _lp_matrices(problem, t_scaled: float, lin=None):
@@ -118,6 +118,17 @@ def _lp_matrices(problem, t_scaled: float, lin=None):
     return np.vstack(rows), np.concatenate(lo), np.concatenate(hi)
 
 
+def _columnwise(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Compressed columns of the dense matrix a (rows, cols): (starts (cols + 1,), row
+    indices, values), each column's rows ascending -- scipy's csc_matrix of it, at a tenth
+    of its cost (0.5 ms an LP, a fifth of the LP's time)."""
+    at = np.ascontiguousarray(a.T).ravel()  # column after column
+    flat = np.flatnonzero(at != 0)  # on the mask: on floats it is 7x slower
+    start = np.zeros(a.shape[1] + 1, dtype=np.int32)
+    np.cumsum(np.bincount(flat // a.shape[0], minlength=a.shape[1]), out=start[1:])
+    return start, (flat % a.shape[0]).astype(np.int32), at[flat]
+
+
 class _Lp:
     """One HiGHS instance per searched move (highspy; scipy's linprog cannot warm-start):
     each LP starts from the last one's basis -- the same rows at new weights, or a nearby
@@ -137,17 +148,14 @@ class _Lp:
         (a_lower <= a x <= a_upper), or None when HiGHS finds no optimum."""
         h = self.highs
         if rows is not self.loaded:
-            a = sparse.csc_matrix(rows[0])
-            lp = highspy.HighsLp()
-            lp.num_col_, lp.num_row_ = a.shape[1], a.shape[0]
-            lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, lower, upper
-            lp.row_lower_, lp.row_upper_ = rows[1], rows[2]
-            lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-            lp.a_matrix_.start_, lp.a_matrix_.index_ = a.indptr, a.indices
-            lp.a_matrix_.value_ = a.data
-            h.passModel(lp)
+            start, index, value = _columnwise(rows[0])
+            n_row, n_col = rows[0].shape
+            # the arrays straight to HiGHS: filling a HighsLp's fields from Python cost more
+            # than the simplex itself
+            h.passModel(n_col, n_row, value.size, _COLWISE, _MINIMIZE, 0.0, cost, lower, upper,
+                        rows[1], rows[2], start, index, value, np.zeros(n_col, dtype=np.int32))
             self.loaded = rows
-            if self.basis is not None and self.basis[1] == a.shape:
+            if self.basis is not None and self.basis[1] == rows[0].shape:
                 h.setBasis(self.basis[0])
         else:  # the same rows: HiGHS keeps its basis
             h.changeColsCost(cost.size, np.arange(cost.size, dtype=np.int32), cost)
