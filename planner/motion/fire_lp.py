@@ -120,8 +120,8 @@ def _lp_matrices(problem, t_scaled: float, lin=None):
 
 def _columnwise(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Compressed columns of the dense matrix a (rows, cols): (starts (cols + 1,), row
-    indices, values), each column's rows ascending -- scipy's csc_matrix of it, at a tenth
-    of its cost (0.5 ms an LP, a fifth of the LP's time)."""
+    indices, values), each column's rows ascending -- scipy's csc_matrix of it (0.15 ms
+    against scipy's 0.55 ms for a 260 x 144 matrix of 40 % nonzeros, an LP's size)."""
     at = np.ascontiguousarray(a.T).ravel()  # column after column
     flat = np.flatnonzero(at != 0)  # on the mask: on floats it is 7x slower
     start = np.zeros(a.shape[1] + 1, dtype=np.int32)
@@ -150,8 +150,8 @@ class _Lp:
         if rows is not self.loaded:
             start, index, value = _columnwise(rows[0])
             n_row, n_col = rows[0].shape
-            # the arrays straight to HiGHS: filling a HighsLp's fields from Python cost more
-            # than the simplex itself
+            # the arrays straight to HiGHS (0.3 ms): filling a HighsLp's fields from Python
+            # first cost 1.3-1.6 ms, nearly what the simplex takes
             h.passModel(n_col, n_row, value.size, _COLWISE, _MINIMIZE, 0.0, cost, lower, upper,
                         rows[1], rows[2], start, index, value, np.zeros(n_col, dtype=np.int32))
             self.loaded = rows

@@ -12,6 +12,7 @@ import math
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
+import casadi as ca
 import numpy as np
 
 from dynamics.errors import InfeasibleMotionError, LimitViolation
@@ -83,6 +84,20 @@ def _mapped_dynamics(robot: RobotModel, n: int):
     key = (_dynamics_key(robot), n)
     if key not in _MAPPED:
         _MAPPED[key] = casadi_dynamics(robot).inverse_dynamics.map(n)
+    return _MAPPED[key]
+
+
+def _mapped_torque_gravity(robot: RobotModel, n: int):
+    """(tau(q, qd, qdd), G(q)) of the CasADi twin mapped over n column states (cached): one
+    call, G shared, instead of the inverse dynamics over twice the columns (half the time)."""
+    key = (_dynamics_key(robot), n, "gravity")
+    if key not in _MAPPED:
+        dyn = casadi_dynamics(robot)
+        q, qd, qdd = (ca.SX.sym(s, 3) for s in ("q", "qd", "qdd"))
+        g = dyn.gravity(q)
+        both = ca.Function("torque_gravity", [q, qd, qdd],
+                           [dyn.mass_matrix(q) @ qdd + dyn.coriolis(q, qd) + g, g])
+        _MAPPED[key] = both.map(n)
     return _MAPPED[key]
 
 
@@ -335,11 +350,9 @@ class MoveProblem:
         the OCP's move needs the torque constraints (t -> k t: tau = G + (tau - G) / k^2)."""
         t = np.linspace(0.0, self.warm.duration, samples)
         q, qd, qdd, _ = self.warm.evaluate(t)
-        zero = np.zeros_like(q)
-        both = _mapped_dynamics(self.request.robot, 2 * samples)(
-            np.vstack([q, q]).T, np.vstack([qd, zero]).T, np.vstack([qdd, zero]).T
-        ).full().T  # the CasADi twin: a prediction only; the validator uses Newton-Euler
-        tau, g = both[:samples], both[samples:]
+        # the CasADi twin: a prediction only; the validator uses Newton-Euler
+        tau, g = (x.full().T for x in _mapped_torque_gravity(self.request.robot, samples)(
+            q.T, qd.T, qdd.T))
         d = tau - g
         cap = self.request.limits.torque * (1.0 - margin)
         room = np.where(d > 0, cap - g, cap + g)
