@@ -33,6 +33,7 @@ from dataclasses import replace
 
 import highspy
 import numpy as np
+from scipy import sparse
 
 from dynamics.errors import LimitViolation
 from planner.motion.base import finish
@@ -118,17 +119,6 @@ def _lp_matrices(problem, t_scaled: float, lin=None):
     return np.vstack(rows), np.concatenate(lo), np.concatenate(hi)
 
 
-def _columnwise(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Compressed columns of the dense matrix a (rows, cols): (starts (cols + 1,), row
-    indices, values), each column's rows ascending -- scipy's csc_matrix of it (0.15 ms
-    against scipy's 0.55 ms for a 260 x 144 matrix of 40 % nonzeros, an LP's size)."""
-    at = np.ascontiguousarray(a.T).ravel()  # column after column
-    flat = np.flatnonzero(at != 0)  # on the mask: on floats it is 7x slower
-    start = np.zeros(a.shape[1] + 1, dtype=np.int32)
-    np.cumsum(np.bincount(flat // a.shape[0], minlength=a.shape[1]), out=start[1:])
-    return start, (flat % a.shape[0]).astype(np.int32), at[flat]
-
-
 class _Lp:
     """One HiGHS instance per searched move (highspy; scipy's linprog cannot warm-start):
     each LP starts from the last one's basis -- the same rows at new weights, or a nearby
@@ -148,14 +138,14 @@ class _Lp:
         (a_lower <= a x <= a_upper), or None when HiGHS finds no optimum."""
         h = self.highs
         if rows is not self.loaded:
-            start, index, value = _columnwise(rows[0])
-            n_row, n_col = rows[0].shape
+            a = sparse.csc_matrix(rows[0])
             # the arrays straight to HiGHS (0.3 ms): filling a HighsLp's fields from Python
             # first cost 1.3-1.6 ms, nearly what the simplex takes
-            h.passModel(n_col, n_row, value.size, _COLWISE, _MINIMIZE, 0.0, cost, lower, upper,
-                        rows[1], rows[2], start, index, value, np.zeros(n_col, dtype=np.int32))
+            h.passModel(a.shape[1], a.shape[0], a.nnz, _COLWISE, _MINIMIZE, 0.0, cost, lower,
+                        upper, rows[1], rows[2], a.indptr, a.indices, a.data,
+                        np.zeros(a.shape[1], dtype=np.int32))
             self.loaded = rows
-            if self.basis is not None and self.basis[1] == rows[0].shape:
+            if self.basis is not None and self.basis[1] == a.shape:
                 h.setBasis(self.basis[0])
         else:  # the same rows: HiGHS keeps its basis
             h.changeColsCost(cost.size, np.arange(cost.size, dtype=np.int32), cost)

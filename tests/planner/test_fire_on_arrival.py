@@ -209,19 +209,3 @@ def test_the_firing_models_are_the_corners_then_the_inner_grid_at_the_lowest_dam
     grid = {tuple(s) for s in steps}
     assert len(grid) == 19 and all(0 in s for s in grid)  # 27 grid points less the 8 corners
 
-
-def test_the_lp_matrix_is_passed_to_highs_as_scipy_would_compress_it():
-    """fire_lp's own column compression of a dense matrix is scipy's csc_matrix of it."""
-    from scipy import sparse  # noqa: PLC0415
-
-    from planner.motion.fire_lp import _columnwise  # noqa: PLC0415
-
-    rng = np.random.default_rng(5)
-    for shape in ((7, 4), (1, 9), (30, 12)):
-        a = rng.normal(size=shape) * (rng.random(shape) < 0.4)
-        a[:, 0] = 0.0  # an empty column
-        start, index, value = _columnwise(a)
-        ref = sparse.csc_matrix(a)
-        np.testing.assert_array_equal(start, ref.indptr)
-        np.testing.assert_array_equal(index, ref.indices)
-        np.testing.assert_array_equal(value, ref.data)
