@@ -79,18 +79,11 @@ def _dynamics_key(robot: RobotModel) -> str:
 _MAPPED: dict[tuple, object] = {}
 
 
-def _mapped_dynamics(robot: RobotModel, n: int):
-    """The CasADi inverse dynamics mapped over n column states (cached)."""
-    key = (_dynamics_key(robot), n)
-    if key not in _MAPPED:
-        _MAPPED[key] = casadi_dynamics(robot).inverse_dynamics.map(n)
-    return _MAPPED[key]
-
-
 def _mapped_torque_gravity(robot: RobotModel, n: int):
     """(tau(q, qd, qdd), G(q)) of the CasADi twin mapped over n column states (cached): one
-    call, G shared, instead of the inverse dynamics over twice the columns (half the time)."""
-    key = (_dynamics_key(robot), n, "gravity")
+    call, G shared (the torque prediction needs both: half the time of the inverse dynamics
+    over twice the columns)."""
+    key = (_dynamics_key(robot), n)
     if key not in _MAPPED:
         dyn = casadi_dynamics(robot)
         q, qd, qdd = (ca.SX.sym(s, 3) for s in ("q", "qd", "qdd"))
@@ -722,7 +715,7 @@ class MoveProblem:
         mass = dyn.mass_matrix.map(m)(q.T).full()  # (3, 3 m): blocks side by side
         mass = mass.reshape(3, m, 3).transpose(1, 0, 2)  # (m, 3, 3)
         zero = np.zeros_like(q)
-        b = _mapped_dynamics(self.request.robot, m)(q.T, qd.T, zero.T).full().T  # H + G
+        b = _mapped_torque_gravity(self.request.robot, m)(q.T, qd.T, zero.T)[0].full().T  # H + G
         return np.concatenate([mass.reshape(m, 9), b], axis=1).T.ravel(order="F")
 
     def set_torque_margin(self, margin: float) -> None:
