@@ -27,7 +27,8 @@ A robust move (`MoveRequest.band`) bounds the residual in the band's edge models
 (`ocp_model`'s n_models, `band_models`), each from its own departure state, and falls back to
 ZVD on modes 1 and 2 rather than ruckig. A nominal move that still waits over 50 ms for a
 ringing (a mode too fast for the 16 intervals: mode 3 near the blows' second harmonic) is
-refined on a finer grid by linear programming (`fire_lp`) when that fires sooner.
+refined on a finer grid by linear programming (`fire_lp`) when that fires sooner; the LP runs
+before the validator sees the NLP's move, which is never validated when the LP's fires sooner.
 
 When ruckig's own move already satisfies the residual bound and its objective exceeds the
 smallest possible one (T >= ruckig's time) by less than `skip_gap` of its time, it is optimal to
@@ -152,9 +153,13 @@ class OcpBackend:
                                                 started, {"objective_gap": gap}, problem.tm))
             except RivetplanError:
                 pass  # e.g. ruckig breaks a torque limit: solve the OCP
+        def refine(move: Move) -> Move | None:  # the fine LP's move, if it fires sooner
+            fine = fire_sooner(self, move, started)
+            return None if fine is move else fine
+
         try:
-            move = problem.solve_lazy_torque(started)
-            return fire_sooner(self, move, started) if self.fire_lp and not robust else move
+            return problem.solve_lazy_torque(started, refine if self.fire_lp and not robust
+                                             else None)
         except RivetplanError as exc:
             reason = exc.message
         fallback = self.robust_fallback if robust else self.fallback

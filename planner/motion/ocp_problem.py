@@ -160,6 +160,7 @@ class MoveProblem:
         self.kappa = lim.jerk * self.t_ref**3 / self.scale
         self.delta_scaled = delta / self.scale
         self.position_margin = 0.0  # [rad], widened after a joint-range violation
+        self._refine = None  # `solve_lazy_torque`'s refine
         self.a_scale = self.t_ref**2 / self.scale  # physical qdd -> a~
         period = 2 * math.pi / self.tm.omega[0]
         self.t_max = self.t_ref + max(self.t_ref, 2.0 * period)  # [s]
@@ -536,6 +537,15 @@ class MoveProblem:
                 extra = {**extra, "model_rounds": rounds}
                 w0 = w
                 continue
+            if self._refine is not None:
+                # the refinement first: when it gives a move (validated) that fires sooner, the
+                # NLP's move is never validated (the fine LP's legs spent 4 ms on that)
+                better = self._refine(Move(request=self.request, profile=profile,
+                                           backend=self.backend.name, status="optimal",
+                                           residual=residual, solve_time_s=0.0,
+                                           info=dict(info)))
+                if better is not None:
+                    return better, profile, info, w, None
             try:
                 move = finish(self.request, profile, self.backend.name, "optimal", started, info,
                               self.tm, residual=residual)
@@ -608,7 +618,7 @@ class MoveProblem:
         return replace(move, info={**move.info, "band_wait_s": wait,
                                    "band_models": self.models.count})
 
-    def solve_lazy_torque(self, started: float) -> Move:
+    def solve_lazy_torque(self, started: float, refine=None) -> Move:
         """Torque and joint range, lazily (each stage only when the validator asks for it):
 
         1. the small NLP without torque rows, unless ruckig's move (nearly) breaks a torque
@@ -630,7 +640,12 @@ class MoveProblem:
         2850 without; its fire times 0.54 s sooner over its 94 legs). A robust move starts at
         the slowed time, as before: bench/robust.py's robust plan fired 4.6 % above the
         tolerance that way and 5.3 % with the nominal start (the acceptance is 5 %).
+
+        refine : callable(Move) -> Move or None, optional -- given each stage's move before
+            the validator sees it (unvalidated, its exact residual known); a validated move it
+            returns ends the solve (the OCP backend's fine LP, `fire_lp.fire_sooner`)
         """
+        self._refine = refine
         req = self.request
         lifted_kinds = {"torque", "position"}
         k = self.torque_scale()
