@@ -14,6 +14,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from dynamics.compiled_code import load_function
 from dynamics.kinematics import _as_poses, chain, cross
 from dynamics.robot import RobotModel
 
@@ -172,18 +173,56 @@ def _casadi_cached(key: _RobotKey) -> CasadiDynamics:
 def mass_and_jacobian(robot: RobotModel, q) -> tuple[np.ndarray, np.ndarray]:
     """M(q) [kg m^2] and the tool point's J(q) [m/rad], each (n, 3, 3), for poses q (n, 3)
     [rad], from the CasADi twin mapped over the stack (equal to the numpy ones to rounding,
-    ~15x faster for the small stacks of one move; both from one function, one call)."""
+    ~15x faster for the small stacks of one move; both from one function, one call; compiled
+    where `rivetplan solvers compile` ran: `compiled_functions`)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     n = q.shape[0]
-    mass, jac = _mapped_mass_jacobian(_RobotKey(robot), n)(q.T)
+    mass, jac = _mapped(_RobotKey(robot), "mass_jacobian", n)(q.T)
     mass = mass.full().reshape(3, n, 3).transpose(1, 0, 2)
     jac = jac.full().reshape(3, n, 3).transpose(1, 0, 2)
     return 0.5 * (mass + np.swapaxes(mass, 1, 2)), jac
 
 
-@lru_cache(maxsize=64)
-def _mapped_mass_jacobian(key: _RobotKey, n: int) -> ca.Function:
+def mapped_torque_gravity(robot: RobotModel, n: int) -> ca.Function:
+    """(tau(q, qd, qdd), G(q)) of the CasADi twin mapped over n column states, [N m], each
+    (3, n) for q, qd, qdd (3, n) [rad, rad/s, rad/s^2] (cached; compiled where `rivetplan
+    solvers compile` ran): one call, G shared (a move's torque prediction needs both: half
+    the time of the inverse dynamics over twice the columns)."""
+    return _mapped(_RobotKey(robot), "torque_gravity", n)
+
+
+def compiled_functions(robot: RobotModel) -> list[ca.Function]:
+    """The interpreted CasADi functions of one pose or state that `rivetplan solvers compile`
+    compiles for this robot (mapped over stacks, they run once or more per move): M and J,
+    (tau, G). The planner loads their libraries, when there, through `mass_and_jacobian` and
+    `mapped_torque_gravity` (`dynamics.compiled_code`)."""
+    return [_one_pose(_RobotKey(robot), name) for name in _FUNCTIONS]
+
+
+def reload_compiled() -> None:
+    """Forget the loaded functions, so that libraries compiled since are loaded."""
+    _loaded.cache_clear()
+    _mapped.cache_clear()
+
+
+_FUNCTIONS = ("mass_jacobian", "torque_gravity")
+
+
+def _one_pose(key: _RobotKey, name: str) -> ca.Function:
     dyn = _casadi_cached(key)
-    q = ca.SX.sym("q", 3)
-    both = ca.Function("mass_jacobian", [q], [dyn.mass_matrix(q), dyn.jacobian(q)])
-    return both.map(n)
+    q, qd, qdd = (ca.SX.sym(s, 3) for s in ("q", "qd", "qdd"))
+    if name == "mass_jacobian":
+        return ca.Function(name, [q], [dyn.mass_matrix(q), dyn.jacobian(q)])
+    g = dyn.gravity(q)
+    return ca.Function(name, [q, qd, qdd], [dyn.mass_matrix(q) @ qdd + dyn.coriolis(q, qd) + g,
+                                            g])
+
+
+@lru_cache(maxsize=16)
+def _loaded(key: _RobotKey, name: str) -> ca.Function:
+    return load_function(_one_pose(key, name))
+
+
+@lru_cache(maxsize=128)
+def _mapped(key: _RobotKey, name: str, n: int) -> ca.Function:
+    return _loaded(key, name).map(n)

@@ -14,42 +14,28 @@ The directory is `RIVETPLAN_SOLVER_DIR`, default `$XDG_CACHE_HOME/rivetplan/solv
 (`~/.cache/...`). A library is named by a hash of the NLP's functions (their CasADi
 serialisation) and of the CasADi version, so a changed model, robot or CasADi never loads a
 stale one. Without the directory, or without a library for an NLP, the NLP is interpreted as
-before (same iterates, slower).
+before (same iterates, slower). The directory, the names and the gcc step are shared with the
+rigid-body functions' libraries (`dynamics.compiled_code`).
 """
 
 from __future__ import annotations
 
-import hashlib
 import logging
-import os
-import subprocess
-import tempfile
 from pathlib import Path
 
 import casadi as ca
 
-from dynamics.errors import RivetplanError
+from dynamics.compiled_code import (  # noqa: F401 -- shared with the rigid-body libraries
+    COMPILE_TIMEOUT_S,
+    ENV,
+    FLAGS,
+    CompileError,
+    compile_library,
+    library_name,
+    solver_dir,
+)
 
 logger = logging.getLogger(__name__)
-
-ENV = "RIVETPLAN_SOLVER_DIR"
-FLAGS = ("-O1",)
-COMPILE_TIMEOUT_S = 1800.0
-
-
-class CompileError(RivetplanError):
-    """gcc could not compile an NLP's functions (details: the command and its output)."""
-
-    code = "compile_failed"
-
-
-def solver_dir() -> Path:
-    """Where the compiled NLPs live (RIVETPLAN_SOLVER_DIR, else the user's cache)."""
-    env = os.environ.get(ENV)
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "rivetplan" / "solvers"
 
 
 def _functions(solver: ca.Function) -> list[ca.Function]:
@@ -60,11 +46,7 @@ def _functions(solver: ca.Function) -> list[ca.Function]:
 
 def key(solver: ca.Function) -> str:
     """The name of `solver`'s library: a hash of its functions and of CasADi's version."""
-    digest = hashlib.sha256(ca.__version__.encode())
-    for f in _functions(solver):
-        digest.update(f.name().encode())
-        digest.update(f.serialize().encode())
-    return "ocp_" + digest.hexdigest()[:24]
+    return library_name("ocp_", _functions(solver))
 
 
 def library(solver: ca.Function, directory: Path | None = None) -> Path:
@@ -102,28 +84,4 @@ def compile_solver(solver: ca.Function, directory: Path | None = None,
                    flags: tuple[str, ...] = FLAGS) -> Path:
     """Generate `solver`'s functions as C and compile them into the solver directory (a no-op
     when the library is there); -> its path. Raises CompileError when gcc fails."""
-    directory = directory or solver_dir()
-    directory.mkdir(parents=True, exist_ok=True)
-    path = library(solver, directory)
-    if path.is_file():
-        return path
-    name = path.stem
-    gen = ca.CodeGenerator(name, {"with_header": False})
-    for f in _functions(solver):
-        gen.add(f)
-    with tempfile.TemporaryDirectory(dir=directory) as tmp:
-        source = Path(tmp) / f"{name}.c"
-        source.write_text(gen.dump())
-        built = Path(tmp) / f"{name}.so"
-        cmd = ["gcc", *flags, "-shared", "-fPIC", "-o", str(built), str(source), "-lm"]
-        try:
-            done = subprocess.run(cmd, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S,
-                                  check=False)
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise CompileError(f"could not run {' '.join(cmd)}: {exc}",
-                               [{"command": cmd}]) from exc
-        if done.returncode != 0:
-            raise CompileError(f"gcc failed on {name} ({done.returncode})",
-                               [{"command": cmd, "stderr": done.stderr[-2000:]}])
-        os.replace(built, path)  # atomic: a process that loads it sees all of it or nothing
-    return path
+    return compile_library(_functions(solver), library(solver, directory), flags)

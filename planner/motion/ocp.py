@@ -41,7 +41,9 @@ import logging
 import time
 from dataclasses import dataclass, field, replace
 
+from dynamics.compiled_code import is_compiled, load_function
 from dynamics.errors import RivetplanError
+from dynamics.rigid_body import compiled_functions
 from dynamics.robot import RobotModel
 from planner.motion import compiled
 from planner.motion.base import begin, finish, infeasible
@@ -113,11 +115,14 @@ class OcpBackend:
                 if compiled_variant(t, self.ipopt)]
 
     def compiled_summary(self, robot: RobotModel) -> str:
-        """One line for benches and logs: how many of `compiled_variants` load a library."""
+        """One line for benches and logs: how many of `compiled_variants` and of the
+        rigid-body functions (`dynamics.rigid_body.compiled_functions`) load a library."""
         done = sum(compiled.is_compiled(get_model(robot, self.n_intervals, v, t, self.ipopt).solver)
                    for v, t in self.compiled_variants())
-        return (f"OCP NLPs compiled: {done} of {len(self.compiled_variants())} "
-                f"({compiled.solver_dir()})")
+        fns = compiled_functions(robot)
+        loaded = sum(is_compiled(load_function(fn)) for fn in fns)
+        return (f"OCP NLPs compiled: {done} of {len(self.compiled_variants())}, rigid-body "
+                f"functions {loaded} of {len(fns)} ({compiled.solver_dir()})")
 
     def compile(self, robot: RobotModel, directory=None, jobs: int = 1) -> list[tuple]:
         """Compile every NLP of `compiled_variants` into the solver directory (those already

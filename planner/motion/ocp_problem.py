@@ -12,11 +12,10 @@ import math
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
-import casadi as ca
 import numpy as np
 
 from dynamics.errors import InfeasibleMotionError, LimitViolation
-from dynamics.rigid_body import casadi_dynamics
+from dynamics.rigid_body import casadi_dynamics, mapped_torque_gravity
 from dynamics.robot import RobotModel
 from planner.motion import ocp_model, ocp_modes
 from planner.motion.band_models import (
@@ -74,24 +73,6 @@ def _jerk_metric_inverse(n: int) -> np.ndarray:
 def _dynamics_key(robot: RobotModel) -> str:
     d = robot.to_dict()
     return repr({k: d[k] for k in ("masses", "lengths", "com", "inertia", "gravity")})
-
-
-_MAPPED: dict[tuple, object] = {}
-
-
-def _mapped_torque_gravity(robot: RobotModel, n: int):
-    """(tau(q, qd, qdd), G(q)) of the CasADi twin mapped over n column states (cached): one
-    call, G shared (the torque prediction needs both: half the time of the inverse dynamics
-    over twice the columns)."""
-    key = (_dynamics_key(robot), n)
-    if key not in _MAPPED:
-        dyn = casadi_dynamics(robot)
-        q, qd, qdd = (ca.SX.sym(s, 3) for s in ("q", "qd", "qdd"))
-        g = dyn.gravity(q)
-        both = ca.Function("torque_gravity", [q, qd, qdd],
-                           [dyn.mass_matrix(q) @ qdd + dyn.coriolis(q, qd) + g, g])
-        _MAPPED[key] = both.map(n)
-    return _MAPPED[key]
 
 
 TORQUE_MODES = ("none", "linear", "exact")
@@ -345,7 +326,7 @@ class MoveProblem:
         t = np.linspace(0.0, self.warm.duration, samples)
         q, qd, qdd, _ = self.warm.evaluate(t)
         # the CasADi twin: a prediction only; the validator uses Newton-Euler
-        tau, g = (x.full().T for x in _mapped_torque_gravity(self.request.robot, samples)(
+        tau, g = (x.full().T for x in mapped_torque_gravity(self.request.robot, samples)(
             q.T, qd.T, qdd.T))
         d = tau - g
         cap = self.request.limits.torque * (1.0 - margin)
@@ -730,7 +711,7 @@ class MoveProblem:
         mass = dyn.mass_matrix.map(m)(q.T).full()  # (3, 3 m): blocks side by side
         mass = mass.reshape(3, m, 3).transpose(1, 0, 2)  # (m, 3, 3)
         zero = np.zeros_like(q)
-        b = _mapped_torque_gravity(self.request.robot, m)(q.T, qd.T, zero.T)[0].full().T  # H + G
+        b = mapped_torque_gravity(self.request.robot, m)(q.T, qd.T, zero.T)[0].full().T  # H + G
         return np.concatenate([mass.reshape(m, 9), b], axis=1).T.ravel(order="F")
 
     def set_torque_margin(self, margin: float) -> None:

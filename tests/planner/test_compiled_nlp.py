@@ -6,6 +6,8 @@ import shutil
 import numpy as np
 import pytest
 
+from dynamics.compiled_code import compile_function
+from dynamics.rigid_body import compiled_functions
 from dynamics.robot import paper_robot
 from planner.motion import compiled
 from planner.motion.ocp import OcpBackend
@@ -92,8 +94,9 @@ def test_only_the_robot_independent_nominal_nlps_are_compiled():
 
 
 def test_the_solvers_command_lists_what_is_compiled(solver_dir, monkeypatch, capsys):
-    """`rivetplan solvers status`: the four NLPs, none compiled in an empty directory (exit
-    1), then the one compiled here found (-O0: the same code path, compiled in seconds)."""
+    """`rivetplan solvers status`: the four NLPs and the two rigid-body functions, none
+    compiled in an empty directory (exit 1), then the ones compiled here found (-O0: the same
+    code path, compiled in seconds)."""
     import json
 
     import app.cli as cli
@@ -107,5 +110,11 @@ def test_the_solvers_command_lists_what_is_compiled(solver_dir, monkeypatch, cap
     compiled.compile_solver(get_model(ROBOT, N, False, "none", interpreted=True).solver,
                             solver_dir, flags=("-O0",))
     assert cli.main(["solvers", "status", "--dir", str(solver_dir)]) == 1
-    rows = json.loads(capsys.readouterr().out)["nlps"]
-    assert [r["compiled"] for r in rows] == [True, False, False, False]
+    out = json.loads(capsys.readouterr().out)
+    assert [r["compiled"] for r in out["nlps"]] == [True, False, False, False]
+    assert [(r["function"], r["compiled"]) for r in out["functions"]] == [
+        ("mass_jacobian", False), ("torque_gravity", False)]
+    compile_function(compiled_functions(ROBOT)[0], solver_dir)
+    assert cli.main(["solvers", "status", "--dir", str(solver_dir)]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert [r["compiled"] for r in out["functions"]] == [True, False]
