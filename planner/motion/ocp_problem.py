@@ -518,9 +518,11 @@ class MoveProblem:
                 extra = {**extra, "model_rounds": rounds}
                 w0 = w
                 continue
-            if self._refine is not None:
+            if self._refine is not None and torque == "none":
                 # the refinement first: when it gives a move (validated) that fires sooner, the
-                # NLP's move is never validated (the fine LP's legs spent 4 ms on that)
+                # NLP's move is never validated (the fine LP's legs spent 4 ms on that). Not in
+                # the torque stages: the validator refuses many of their moves, which the next
+                # round replaces (an LP search on them cost ~100 ms, in vain)
                 better = self._refine(Move(request=self.request, profile=profile,
                                            backend=self.backend.name, status="optimal",
                                            residual=residual, solve_time_s=0.0,
@@ -589,6 +591,11 @@ class MoveProblem:
             exact = ocp_modes.to_z(tm.omega, zeta, p @ x[:3], p @ x[3:])
             self.params[self._slices(m)[2]] += _pairs(exact - model) / self.z_ref
 
+    def _refined(self, move: Move) -> Move:
+        """A torque stage's validated move, or what `solve_lazy_torque`'s refine gives."""
+        better = None if self._refine is None else self._refine(move)
+        return move if better is None else better
+
     def band_info(self, move: Move) -> Move:
         """A robust move with the wait until the worst of its models is below the tolerance
         (exact arrivals) in its info as band_wait_s [s]; other moves as they are."""
@@ -622,9 +629,10 @@ class MoveProblem:
         the slowed time, as before: bench/robust.py's robust plan fired 4.6 % above the
         tolerance that way and 5.3 % with the nominal start (the acceptance is 5 %).
 
-        refine : callable(Move) -> Move or None, optional -- given each stage's move before
-            the validator sees it (unvalidated, its exact residual known); a validated move it
-            returns ends the solve (the OCP backend's fine LP, `fire_lp.fire_sooner`)
+        refine : callable(Move) -> Move or None, optional -- given the torque-free stage's
+            moves before the validator sees them (unvalidated, their exact residual known) and
+            the torque stages' validated move; a validated move it returns ends the solve (the
+            OCP backend's fine LP, `fire_lp.fire_sooner`)
         """
         self._refine = refine
         req = self.request
@@ -659,7 +667,7 @@ class MoveProblem:
             except InfeasibleMotionError:
                 break
             if move is not None:
-                return move
+                return self._refined(move)
             found = exc.report.violations
             if not {v.kind for v in found} <= lifted_kinds:
                 raise exc
@@ -687,7 +695,7 @@ class MoveProblem:
                 move, profile, info, w, exc = self._attempt(
                     "exact", started, {**extra, "restarted_from_ruckig": True}, None, t_start)
             if move is not None:
-                return move
+                return self._refined(move)
             found = exc.report.violations
             if not {v.kind for v in found} <= lifted_kinds or attempt == MARGIN_RETRIES:
                 raise exc
