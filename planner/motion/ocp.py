@@ -159,7 +159,7 @@ class OcpBackend:
             except RivetplanError:
                 pass  # e.g. ruckig breaks a torque limit: solve the OCP
         def refine(move: Move) -> Move | None:  # the fine LP's move, if it fires sooner
-            fine = fire_sooner(self, move, started)
+            fine = fire_sooner(self, move, started, warm)
             return None if fine is move else fine
 
         try:
