@@ -7,8 +7,8 @@ legs of each leg's least CPU time (and of its median), the ratio, and the sum of
 arrival-to-ready times (the moves must be the same). Alternating leg by leg and taking each
 leg's least time keeps this machine's drift (a factor of two within an hour) out of the ratio.
 Only the NLPs alternate: the rigid-body functions (dynamics/compiled_code.py) are loaded once
-per process, compiled in both modes of a run with both (interpreted with `--mode
-interpreted`), so the ratio is the NLPs' alone.
+per process, while the legs are captured, compiled in every mode when the solver directory
+has them, so the ratio is the NLPs' alone.
 
 Run `rivetplan solvers compile` first (the compiled mode needs the libraries). With `--mode
 compiled` or `--mode interpreted` it plans the legs once in that mode only, inside
