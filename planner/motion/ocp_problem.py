@@ -78,6 +78,12 @@ def _dynamics_key(robot: RobotModel) -> str:
 TORQUE_MODES = ("none", "linear", "exact")
 
 
+def _refined(move: Move, refine) -> Move:
+    """A torque stage's validated move, or the move `refine` gives for it (None: keep it)."""
+    better = None if refine is None else refine(move)
+    return move if better is None else better
+
+
 def compiled_variant(torque: str, ipopt: tuple = (), models: int = 1) -> bool:
     """Whether get_model loads this variant's compiled library when there is one
     (`planner.motion.compiled`): the nominal NLPs without the exact torque rows and with the
@@ -141,7 +147,6 @@ class MoveProblem:
         self.kappa = lim.jerk * self.t_ref**3 / self.scale
         self.delta_scaled = delta / self.scale
         self.position_margin = 0.0  # [rad], widened after a joint-range violation
-        self._refine = None  # `solve_lazy_torque`'s refine
         self.a_scale = self.t_ref**2 / self.scale  # physical qdd -> a~
         period = 2 * math.pi / self.tm.omega[0]
         self.t_max = self.t_ref + max(self.t_ref, 2.0 * period)  # [s]
@@ -502,10 +507,11 @@ class MoveProblem:
         return profile, info, w
 
     def _attempt(self, torque: str, started: float, extra: dict, w0=None, t_min: float = 1.0,
-                 lin: np.ndarray | None = None):
+                 lin: np.ndarray | None = None, refine=None):
         """One solve and its validation -> (Move or None, profile, info, w, LimitViolation or
         None). A velocity violation while the NLP has no velocity rows adds them and solves
-        again, from the answer; other violations are returned for the caller's stage logic."""
+        again, from the answer; other violations are returned for the caller's stage logic.
+        refine (`solve_lazy_torque`'s) sees each move before the validator does."""
         rounds = 0
         while True:
             profile, info, w = self.solve(torque, w0, t_min, lin)
@@ -518,15 +524,12 @@ class MoveProblem:
                 extra = {**extra, "model_rounds": rounds}
                 w0 = w
                 continue
-            if self._refine is not None and torque == "none":
+            if refine is not None:
                 # the refinement first: when it gives a move (validated) that fires sooner, the
-                # NLP's move is never validated (the fine LP's legs spent 4 ms on that). Not in
-                # the torque stages: the validator refuses many of their moves, which the next
-                # round replaces (an LP search on them cost ~100 ms, in vain)
-                better = self._refine(Move(request=self.request, profile=profile,
-                                           backend=self.backend.name, status="optimal",
-                                           residual=residual, solve_time_s=0.0,
-                                           info=dict(info)))
+                # NLP's move is never validated (the fine LP's legs spent 4 ms on that)
+                better = refine(Move(request=self.request, profile=profile,
+                                     backend=self.backend.name, status="optimal",
+                                     residual=residual, solve_time_s=0.0, info=dict(info)))
                 if better is not None:
                     return better, profile, info, w, None
             try:
@@ -591,11 +594,6 @@ class MoveProblem:
             exact = ocp_modes.to_z(tm.omega, zeta, p @ x[:3], p @ x[3:])
             self.params[self._slices(m)[2]] += _pairs(exact - model) / self.z_ref
 
-    def _refined(self, move: Move) -> Move:
-        """A torque stage's validated move, or what `solve_lazy_torque`'s refine gives."""
-        better = None if self._refine is None else self._refine(move)
-        return move if better is None else better
-
     def band_info(self, move: Move) -> Move:
         """A robust move with the wait until the worst of its models is below the tolerance
         (exact arrivals) in its info as band_wait_s [s]; other moves as they are."""
@@ -634,7 +632,6 @@ class MoveProblem:
             the torque stages' validated move; a validated move it returns ends the solve (the
             OCP backend's fine LP, `fire_lp.fire_sooner`)
         """
-        self._refine = refine
         req = self.request
         lifted_kinds = {"torque", "position"}
         k = self.torque_scale()
@@ -645,7 +642,10 @@ class MoveProblem:
         t_start = 1.0 if self.models.count == 1 else max(k, 1.0)  # of a stage's first start
         need_exact = False
         if k <= 1.0:
-            move, profile, info, w0, exc = self._attempt("none", started, {})
+            # refined before validation here only: the validator refuses many of the torque
+            # stages' moves, which the next round replaces (an LP search on them cost ~100 ms,
+            # in vain), so theirs is refined once validated
+            move, profile, info, w0, exc = self._attempt("none", started, {}, refine=refine)
             if move is not None:
                 return move
             kinds = {v.kind for v in exc.report.violations}
@@ -667,7 +667,7 @@ class MoveProblem:
             except InfeasibleMotionError:
                 break
             if move is not None:
-                return self._refined(move)
+                return _refined(move, refine)
             found = exc.report.violations
             if not {v.kind for v in found} <= lifted_kinds:
                 raise exc
@@ -695,7 +695,7 @@ class MoveProblem:
                 move, profile, info, w, exc = self._attempt(
                     "exact", started, {**extra, "restarted_from_ruckig": True}, None, t_start)
             if move is not None:
-                return self._refined(move)
+                return _refined(move, refine)
             found = exc.report.violations
             if not {v.kind for v in found} <= lifted_kinds or attempt == MARGIN_RETRIES:
                 raise exc

@@ -208,4 +208,3 @@ def test_the_firing_models_are_the_corners_then_the_inner_grid_at_the_lowest_dam
     np.testing.assert_allclose(rel, steps * np.array([0.05, 0.08, 0.02]), atol=1e-12)
     grid = {tuple(s) for s in steps}
     assert len(grid) == 19 and all(0 in s for s in grid)  # 27 grid points less the 8 corners
-
