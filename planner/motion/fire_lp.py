@@ -33,7 +33,6 @@ from dataclasses import replace
 
 import highspy
 import numpy as np
-from scipy import sparse
 
 from dynamics.errors import LimitViolation
 from planner.motion.base import finish
@@ -50,16 +49,20 @@ COARSE_POINTS = 12  # the most move times on the coarse grid
 DIRECTIONS = 16  # projections bounding each |z_i| (conservative by 1 - cos(pi / 16) = 2 %)
 TORQUE_MARGIN = 0.03  # the LP's linearised torque rows sit this far (relative) inside
 MIN_WAIT_S = 0.05  # [s] below this wait the LPs' cost outweighs what they save (bench/cycle.py)
+ACC_SLACK = 1e-9  # the acceleration rows join an LP whose move exceeds the limit by more
 PASSES = 2  # LPs per move time (each at the weights of the wait the last one needed)
 _COLWISE, _MINIMIZE = int(highspy.MatrixFormat.kColwise), int(highspy.ObjSense.kMinimize)
 
 
-def _lp_matrices(problem, t_scaled: float, lin=None):
-    """The LP's constraint rows over x = (a~ (3 (n-1),), t_i (3,)) at T~, each two-sided
-    (lower <= row @ x <= upper; HiGHS keeps one row for both sides, which halved the simplex
-    basis against one row per side): the jerk, velocity and modal projections (and, with
-    `lin`, the torque linearised about a previous move: `MoveProblem.linearization`), then
-    the arrival as equalities -> (rows, lower, upper)."""
+def _lp_matrices(problem, t_scaled: float, lin=None, acceleration: bool = False):
+    """The LP's constraint rows over x = (d (3 n,), t_i (3,)) at T~, d the knot accelerations'
+    differences (the jerk times h, joints interleaved: a~_k = sum_{m < k} d_m), each row
+    two-sided (lower <= row @ x <= upper; HiGHS keeps one row for both sides): the velocity
+    and modal projections (and, with `lin`, the torque linearised about a previous move:
+    `MoveProblem.linearization`; with `acceleration`, the acceleration limits), then the
+    arrival as equalities -> (rows, lower, upper). The jerk limits are d's bounds
+    (`_solve`), not rows: with the knot accelerations as the unknowns they were 144 rows of
+    the ~200, nearly all active, and the simplex basis is the rows' size."""
     n = problem.n
     nv = 3 * (n - 1)
     h = t_scaled / n
@@ -67,18 +70,11 @@ def _lp_matrices(problem, t_scaled: float, lin=None):
     gain, carried = gain[0], carried[0]  # (nv, 3), (3,) complex
     rows, lo, hi = [], [], []
 
-    def add(block, upper, lower=None):  # lower None: symmetric, -upper <= row <= upper
+    def add(block, upper, lower=None):  # block over (a~, t); lower None: -upper <= row <= upper
         rows.append(block)
         hi.append(upper)
         lo.append(-upper if lower is None else lower)
 
-    diff = np.zeros((n, n - 1))  # a_{k+1} - a_k with a_0 = a_n = 0
-    diff[np.arange(n - 1), np.arange(n - 1)] = 1.0
-    diff[np.arange(1, n), np.arange(n - 1)] = -1.0
-    for j in range(3):
-        d = np.zeros((n, nv + 3))
-        d[:, j:nv:3] = diff
-        add(d, np.full(n, problem.kappa[j] * h))
     # velocity at the knots, qd~_k = h (S_{k-1} + a_k / 2), where the limit can be reached
     v = problem.request.limits.velocity * problem.t_ref / problem.scale
     cum = np.tril(np.ones((n - 1, n - 1)), -1) + 0.5 * np.eye(n - 1)
@@ -86,6 +82,10 @@ def _lp_matrices(problem, t_scaled: float, lin=None):
         vel = np.zeros((n - 1, nv + 3))
         vel[:, j:nv:3] = h * cum
         add(vel, np.full(n - 1, v[j]))
+    if acceleration:
+        acc = np.zeros((nv, nv + 3))
+        acc[np.arange(nv), np.arange(nv)] = 1.0
+        add(acc, np.tile(problem.request.limits.acceleration * problem.a_scale, n - 1))
     u = np.exp(-2j * np.pi * np.arange(DIRECTIONS) / DIRECTIONS)
     cos = math.cos(math.pi / DIRECTIONS)
     for i in range(3):  # Re(u z_i) <= t_i cos(pi / 16) for every u: |z_i| <= t_i
@@ -116,7 +116,16 @@ def _lp_matrices(problem, t_scaled: float, lin=None):
     beq = np.zeros(6)
     beq[1::2] = problem.delta_scaled
     add(eq, beq, beq)
-    return np.vstack(rows), np.concatenate(lo), np.concatenate(hi)
+    over_a = np.vstack(rows)
+    # a~_k = sum_{m < k} d_m: a row's weight on d_m is the sum of its weights on a~_k, k > m
+    on_a = over_a[:, :nv].reshape(-1, n - 1, 3)
+    on_d = np.cumsum(on_a[:, ::-1], axis=1)[:, ::-1].reshape(-1, nv)
+    over_d = np.hstack([on_d, np.zeros((len(over_a), 3)), over_a[:, nv:]])  # d_{n-1}: no a~
+    rest = np.zeros((3, 3 * n + 3))  # a~_n = 0: the d of each joint sum to zero
+    for j in range(3):
+        rest[j, j : 3 * n : 3] = 1.0
+    return (np.vstack([over_d, rest]), np.concatenate([*lo, np.zeros(3)]),
+            np.concatenate([*hi, np.zeros(3)]))
 
 
 class _Lp:
@@ -138,12 +147,13 @@ class _Lp:
         (a_lower <= a x <= a_upper), or None when HiGHS finds no optimum."""
         h = self.highs
         if rows is not self.loaded:
-            a = sparse.csc_matrix(rows[0])
-            # the arrays straight to HiGHS (0.3 ms): filling a HighsLp's fields from Python
-            # first cost 1.3-1.6 ms, nearly what the simplex takes
-            h.passModel(a.shape[1], a.shape[0], a.nnz, _COLWISE, _MINIMIZE, 0.0, cost, lower,
-                        upper, rows[1], rows[2], a.indptr, a.indices, a.data,
-                        np.zeros(a.shape[1], dtype=np.int32))
+            a = rows[0]  # 86 % nonzero: passed whole, column by column (scipy's sparse
+            # compression cost 0.3 ms an LP, and HiGHS drops the few zeros itself)
+            m, n = a.shape
+            h.passModel(n, m, m * n, _COLWISE, _MINIMIZE, 0.0, cost, lower, upper, rows[1],
+                        rows[2], np.arange(0, m * n + 1, m, dtype=np.int32),
+                        np.tile(np.arange(m, dtype=np.int32), n), a.T.ravel(),
+                        np.zeros(n, dtype=np.int32))
             self.loaded = rows
             if self.basis is not None and self.basis[1] == a.shape:
                 h.setBasis(self.basis[0])
@@ -159,15 +169,25 @@ class _Lp:
 
 def _solve(problem, t_scaled: float, weights: np.ndarray, cache: dict, lp: _Lp, lin=None):
     """Knot accelerations a~ (n-1, 3) minimising sum_i weights_i |z_i| at T~, or None (the
-    LP's rows per T~ in cache)."""
-    nv = 3 * (problem.n - 1)
-    if t_scaled not in cache:
-        cache[t_scaled] = _lp_matrices(problem, t_scaled, lin)
-    a_max = np.tile(problem.request.limits.acceleration * problem.a_scale, problem.n - 1)
-    lower = np.r_[-a_max, np.zeros(3)]
-    upper = np.r_[a_max, np.full(3, highspy.kHighsInf)]
-    x = lp.solve(cache[t_scaled], np.r_[np.zeros(nv), weights], lower, upper)
-    return None if x is None else x[:nv].reshape(problem.n - 1, 3)
+    LP's rows per T~ in cache). The acceleration limits join the rows only once an LP's
+    move breaks them (5 of the flat example's 542 LPs): the other LPs are a quarter smaller."""
+    n = problem.n
+    kappa_h = np.tile(problem.kappa * (t_scaled / n), n)  # |d| <= kappa h: the jerk limits
+    lower = np.r_[-kappa_h, np.zeros(3)]
+    upper = np.r_[kappa_h, np.full(3, highspy.kHighsInf)]
+    cost = np.r_[np.zeros(3 * n), weights]
+    a_max = problem.request.limits.acceleration * problem.a_scale
+    while True:
+        if t_scaled not in cache:
+            cache[t_scaled] = (_lp_matrices(problem, t_scaled, lin), False)
+        rows, with_acc = cache[t_scaled]
+        x = lp.solve(rows, cost, lower, upper)
+        if x is None:
+            return None
+        a = np.cumsum(x[: 3 * n].reshape(n, 3), axis=0)[:-1]
+        if with_acc or np.all(np.abs(a) <= a_max * (1.0 + ACC_SLACK)):
+            return a
+        cache[t_scaled] = (_lp_matrices(problem, t_scaled, lin, acceleration=True), True)
 
 
 def _profile(problem, t_scaled: float, a: np.ndarray) -> Profile:
