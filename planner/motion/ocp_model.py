@@ -419,6 +419,14 @@ def build(robot: RobotModel, n: int, velocity: bool = True, torque: bool = True,
         "ipopt.mu_init": 1e-4,
         "ipopt.warm_start_init_point": "yes",
         "ipopt.bound_relax_factor": 0.0,
+        # MUMPS is most of an iteration on these small KKT systems: without its scaling and
+        # permutation passes, with AMD ordering, and refining a step only when its residual
+        # asks for it, the same iteration counts took 9 % fewer instructions (the 100-hole
+        # grid's first 60 legs: 8.95e9 -> 8.14e9, `perf stat -e instructions`)
+        "ipopt.mumps_scaling": 0,
+        "ipopt.mumps_permuting_scaling": 0,
+        "ipopt.mumps_pivot_order": 0,
+        "ipopt.min_refinement_steps": 0,
         "error_on_fail": False,
         # the multipliers of the bounds and parameters are never read: skip computing them
         "calc_lam_p": False,
@@ -464,10 +472,11 @@ def modal_coefficients(omega, zeta: float, h: float):
     ex = np.exp(x)
     small = np.abs(x) < SERIES_BELOW
     xs = np.where(small, 1.0, x)
-    phi1 = np.where(small, 1 + x / 2 + x**2 / 6 + x**3 / 24 + x**4 / 120 + x**5 / 720,
-                    (ex - 1) / xs)
-    phi2 = np.where(small, 0.5 + x / 6 + x**2 / 24 + x**3 / 120 + x**4 / 720 + x**5 / 5040,
-                    (ex - 1 - x) / xs**2)
+    phi1, phi2 = (ex - 1) / xs, (ex - 1 - x) / xs**2
+    if small.any():  # the series only where needed (most calls have no such interval)
+        xm = x[small]
+        phi1[small] = 1 + xm / 2 + xm**2 / 6 + xm**3 / 24 + xm**4 / 120 + xm**5 / 720
+        phi2[small] = 0.5 + xm / 6 + xm**2 / 24 + xm**3 / 120 + xm**4 / 720 + xm**5 / 5040
     return ex, h * (phi1 - phi2), h * phi2
 
 

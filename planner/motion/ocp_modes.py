@@ -136,5 +136,5 @@ def arrival_gain(params: np.ndarray, target_omega, zeta: float, h, z0):
     gain = g[:, :, :3] + 1j * g[:, :, 3:]  # (K, n-1, mode, joint)
     gain = np.swapaxes(gain, 2, 3).reshape(k_n, 3 * (n - 1), 3)
     z0 = np.asarray(z0, dtype=complex)
-    carried = (phi[:, 0] @ step[:, 0]) @ np.r_[z0.real, z0.imag]  # (K, 6)
+    carried = (phi[:, 0] @ step[:, 0]) @ np.concatenate([z0.real, z0.imag])  # (K, 6)
     return gain, carried[:, :3] + 1j * carried[:, 3:]
