@@ -48,6 +48,11 @@ START_SLACK = 1.2
 ROBUST_START_SLACK = 1.0
 VELOCITY_NEAR = 0.9  # ruckig's peak |qd| / limit from which the velocity rows start in the NLP
 GUESS_CHUNK = 6  # move times of the warm start's grid tried at once
+# ruckig's residual in the NLP's model (its qdd on the grid, the modes along its path) above
+# this many residual bounds: not checked under the model of record (on 639 legs of three plans
+# the exact residual was 0.26-3.4x the screened one; a move screened out wrongly is only
+# solved by the OCP instead of returned as it is)
+WARM_SCREEN = 10.0
 MODEL_ROUNDS = 3  # re-solves with the NLP's vibration model corrected to the model of record
 _MODELS: dict[tuple, ocp_model.OcpModel] = {}
 _METRICS: dict[int, np.ndarray] = {}
@@ -247,8 +252,15 @@ class MoveProblem:
         """Relative objective gap of ruckig's move if it satisfies the residual bound, and that
         gap is below skip_gap; else None (T >= ruckig's time bounds the OCP's objective)."""
         opt = self.request.options
+        bound = opt.residual_fraction * opt.settle_tolerance_m
+        # screened first in the NLP's own model (cheap): a move that starts in a ringing
+        # seldom arrives anywhere near the bound without the OCP
+        a = self._ruckig_on_grid()
+        wd = self.tm.omega * math.sqrt(1 - opt.zeta**2)
+        if float(self.tm.mode_tip @ (np.abs(self._arrival_z(1.0, a)) / wd)) > WARM_SCREEN * bound:
+            return None
         res = residual_of(self.request, self.warm, self.tm)
-        if res.tip_amplitude > opt.residual_fraction * opt.settle_tolerance_m:
+        if res.tip_amplitude > bound:
             return None
         if self.models.count > 1:  # robust: below the bound in every model
             states = arrival_states(self.models, self.request.robot, self.warm)
