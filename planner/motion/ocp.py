@@ -45,7 +45,7 @@ from dynamics.compiled_code import is_compiled, load_function
 from dynamics.errors import RivetplanError
 from dynamics.rigid_body import compiled_functions
 from dynamics.robot import RobotModel
-from planner.motion import compiled
+from planner.motion import compiled, ocp_model
 from planner.motion.base import begin, finish, infeasible
 from planner.motion.fire_lp import fire_sooner
 from planner.motion.move import Move
@@ -76,12 +76,13 @@ class OcpBackend:
     skip_gap : float -- see the module docstring
     ipopt : tuple of (name, value) -- IPOPT options over the defaults of `ocp_model.build`
     retry_ipopt : tuple of (name, value) -- the options of a second try when IPOPT fails
-        (the exact Hessian of the torque rows, the jerk limit as two linear rows), before
-        falling back to ruckig
+        (the exact Hessian of the torque rows, the jerk limit as two linear rows, MUMPS with
+        IPOPT's default scaling and refinement), before falling back to ruckig
     robust_ipopt : tuple of (name, value) -- options added for a robust move (a band's
         models): their residual rows are nearly parallel, and IPOPT's adaptive barrier with
         the probing oracle converges where the monotone one crawls (bench/ready_to_fire.py's
-        ocp_robust: 2 of 20 jumps fall back with it, 5 with the monotone barrier)
+        ocp_robust: 2 of 20 jumps fall back with it, 5 with the monotone barrier), and MUMPS
+        with IPOPT's default scaling and refinement
     fire_lp : bool -- a move that waits for a ringing is refined on a finer grid by linear
         programming when that fires sooner (`fire_lp`)
     robust_fallback : the robust move's fallback: ZVD on modes 1 and 2 (input shaping is
@@ -93,9 +94,10 @@ class OcpBackend:
     skip_gap: float = 2e-3
     name: str = "ocp"
     ipopt: tuple = ()
-    retry_ipopt: tuple = (("exact_torque_hessian", True), ("two_row_jerk", True))
+    retry_ipopt: tuple = (("exact_torque_hessian", True), ("two_row_jerk", True),
+                          *ocp_model.MUMPS_CAREFUL)
     robust_ipopt: tuple = (("ipopt.mu_strategy", "adaptive"), ("ipopt.mu_oracle", "probing"),
-                           ("ipopt.max_iter", 500))
+                           ("ipopt.max_iter", 500), *ocp_model.MUMPS_CAREFUL)
     fire_lp: bool = True
     fallback: RuckigBackend = field(default_factory=RuckigBackend)
     robust_fallback: ZvdBackend = field(default_factory=lambda: ZvdBackend(kind="zvd_two"))

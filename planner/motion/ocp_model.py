@@ -89,6 +89,11 @@ from planner.motion import compiled as compiled_nlp
 
 logger = logging.getLogger(__name__)
 
+# IPOPT's own MUMPS defaults (scaling, permutation, ordering, one refinement step), which
+# `build`'s options leave out for speed: a retry after a failed solve and the robust NLPs
+# (their residual rows nearly parallel) keep them (`OcpBackend.retry_ipopt`, `robust_ipopt`)
+MUMPS_CAREFUL = (("ipopt.mumps_scaling", 77), ("ipopt.mumps_permuting_scaling", 7),
+                 ("ipopt.mumps_pivot_order", 7), ("ipopt.min_refinement_steps", 1))
 SERIES_BELOW = 1e-2  # |lambda h| below which phi1, phi2 use their Taylor series
 PIECE_PARAMS = 21  # per interval: omega (3), P row-major (9), R row-major (9) (`ocp_modes`)
 
