@@ -132,8 +132,9 @@ class _Lp:
     """One HiGHS instance per searched move (highspy; scipy's linprog cannot warm-start):
     each LP starts from the last one's basis -- the same rows at new weights, or a nearby
     move time's rows -- which took the simplex from ~260 iterations to ~110 (measured on the
-    flat example's LPs). `highspy._Highs` is the solver class itself: its `Highs` subclass
-    prints a banner to the C stdout when built, which would corrupt the CLI's JSON output."""
+    flat example's LPs, with the knot accelerations as the unknowns; ~51 with the jerk).
+    `highspy._Highs` is the solver class itself: its `Highs` subclass prints a banner to the
+    C stdout when built, which would corrupt the CLI's JSON output."""
 
     def __init__(self):
         self.highs = highspy._Highs()
@@ -147,8 +148,9 @@ class _Lp:
         (a_lower <= a x <= a_upper), or None when HiGHS finds no optimum."""
         h = self.highs
         if rows is not self.loaded:
-            a = rows[0]  # 86 % nonzero: passed whole, column by column (scipy's sparse
-            # compression cost 0.3 ms an LP, and HiGHS drops the few zeros itself)
+            a = rows[0]  # 86 % nonzero: passed whole, column by column, zeros included
+            # (scipy's sparse compression cost 0.3 ms an LP; the flat example's first 80 legs
+            # gave the same moves bit for bit either way)
             m, n = a.shape
             h.passModel(n, m, m * n, _COLWISE, _MINIMIZE, 0.0, cost, lower, upper, rows[1],
                         rows[2], np.arange(0, m * n + 1, m, dtype=np.int32),
