@@ -197,6 +197,7 @@ class MoveProblem:
             blocks.append(blk)
         self.params = np.concatenate([self.params, *blocks])
         self._states: tuple | None = None  # (profile, exact arrival states (K, 6))
+        self._ruckig_grid: np.ndarray | None = None  # `_ruckig_on_grid`
         self.set_path(warm)  # ruckig's path, until the OCP has a move of its own
 
     def set_path(self, profile: Profile) -> None:
@@ -333,9 +334,12 @@ class MoveProblem:
         return cmat, rhs, maps
 
     def _ruckig_on_grid(self) -> np.ndarray:
-        """ruckig's knot accelerations on the grid, scaled, at T~ = 1: (N - 1, 3)."""
-        t = np.linspace(0.0, self.warm.duration, self.n + 1)[1:-1]
-        return self.warm.evaluate(t)[2] * self.a_scale
+        """ruckig's knot accelerations on the grid, scaled, at T~ = 1: (N - 1, 3) (computed
+        once: the warm-start screen and the initial guess both read it; not to be modified)."""
+        if self._ruckig_grid is None:
+            t = np.linspace(0.0, self.warm.duration, self.n + 1)[1:-1]
+            self._ruckig_grid = self.warm.evaluate(t)[2] * self.a_scale
+        return self._ruckig_grid
 
     def torque_scale(self, samples: int = 48, margin: float = 0.03) -> float:
         """ruckig's time scale for torque on a coarse grid, with a margin: > 1 predicts that
