@@ -12,7 +12,7 @@ from scipy.optimize import minimize_scalar
 
 from dynamics.impact import Gun
 from dynamics.kinematics import jacobian
-from dynamics.modal import modal_analysis
+from dynamics.modal import generalized_modes, modal_analysis
 from dynamics.rigid_body import mass_matrix
 from dynamics.robot import RobotModel
 
@@ -101,34 +101,49 @@ def rk45_impact_response(
     return peaks[:3], peaks[3]
 
 
-def rk_motion_vibration(robot: RobotModel, zeta: float, profile, x0=None, stiffness=None,
+def rk_motion_vibration(robot: RobotModel, zeta, profile, x0=None, stiffness=None,
                         rtol: float = 1e-10, atol: float = 1e-14) -> np.ndarray:
     """(d, d') at the end of `profile` under the model of record, integrated by scipy:
 
         d'' = -qdd(t) - M(q(t))^-1 (C(q(t)) d' + K d),  C = M Phi diag(2 zeta w) Phi^T M
 
     with M, C and the modes recomputed at q(t) at every step (no freezing at all), knot
-    interval by knot interval (qdd has kinks there). x0 (6,) [rad, rad/s]; -> (6,).
-    The independent answer that `dynamics.propagation` must converge to.
+    interval by knot interval (qdd has kinks there). The independent answer that
+    `dynamics.propagation` must converge to.
+
+    zeta : float, or ndarray, shape (K,) -- damping ratio of each model
+    stiffness : ndarray, shape (3,) or (K, 3), [N m/rad] -- default the robot's
+    x0 : ndarray, shape (6,) or (K, 6), [rad, rad/s] -- departure states, default at rest
+    -> ndarray, shape (6,), or (K, 6) when any input is per model. K models on one path are
+    one system of 6 K equations (M(q(t)) once a step for all; every model's error is held to
+    the tolerances).
     """
-    k = robot.stiffness if stiffness is None else np.asarray(stiffness, dtype=float)
-    kmat = np.diag(k)
+    per_model = np.ndim(zeta) > 0 or np.ndim(stiffness) > 1 or np.ndim(x0) > 1
+    k = np.atleast_2d(robot.stiffness if stiffness is None else np.asarray(stiffness, float))
+    zetas = np.atleast_1d(np.asarray(zeta, dtype=float))
+    x = np.atleast_2d(np.zeros(6) if x0 is None else np.asarray(x0, dtype=float))
+    count = max(len(k), len(zetas), len(x))
+    k = np.broadcast_to(k, (count, 3))
+    zetas = np.broadcast_to(zetas, (count,))
+    x = np.broadcast_to(x, (count, 6)).copy()
+    kmat = k[:, :, None] * np.eye(3)  # (K, 3, 3), diagonal
     knots = np.asarray(profile.knots, dtype=float)
-    x = np.zeros(6) if x0 is None else np.asarray(x0, dtype=float).copy()
 
     def rhs(t, y):
+        y = y.reshape(count, 6)
         q, _, qdd, _ = profile.evaluate(np.array([t]))
         mass = mass_matrix(robot, q)[0]
-        from dynamics.modal import generalized_modes  # noqa: PLC0415
-
-        modes = generalized_modes(mass[None], k)
-        c = damping_matrix(mass, modes.shapes[0], modes.omega[0], zeta)
-        acc = -qdd[0] - np.linalg.solve(mass, c @ y[3:] + kmat @ y[:3])
-        return np.r_[y[3:], acc]
+        modes = generalized_modes(np.broadcast_to(mass, (count, 3, 3)), kmat)
+        phi = modes.shapes  # (K, 3, 3); C = M Phi diag(2 zeta w) Phi^T M per model
+        c = mass @ (phi * (2 * zetas[:, None] * modes.omega)[:, None, :]) @ np.swapaxes(
+            phi, 1, 2) @ mass
+        force = np.einsum("kab,kb->ka", c, y[:, 3:]) + k * y[:, :3]
+        acc = -qdd[0] - np.linalg.solve(mass, force.T).T
+        return np.concatenate([y[:, 3:], acc], axis=1).ravel()
 
     for a, b in zip(knots[:-1], knots[1:], strict=True):
         if b <= a:
             continue
-        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=atol)
-        x = sol.y[:, -1]
-    return x
+        sol = solve_ivp(rhs, (a, b), x.ravel(), method="DOP853", rtol=rtol, atol=atol)
+        x = sol.y[:, -1].reshape(count, 6)
+    return x if per_model else x[0]

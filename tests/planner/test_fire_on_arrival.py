@@ -134,13 +134,14 @@ def test_robust_moves_bound_the_residual_in_the_band_models_and_beat_nominal_off
         rob = plan_move(req, "ocp")
         nom = plan_move(replace(req, band=None), "ocp")
         assert rob.info["band_models"] == 3
-        models = [(req.options.zeta, ROBOT.stiffness, req.current_state)] + list(
-            zip(zetas, stiff, req.band_states, strict=True))
-        for i, (z, k, x0) in enumerate(models):
-            tm = target_modes(replace(ROBOT, stiffness=k), req.target_q)
-            for move, out in ((rob, robust_ready), (nom, nominal_ready)):
-                x = rk_motion_vibration(ROBOT, float(z), move.profile, x0, stiffness=k,
-                                        rtol=1e-9, atol=1e-14)
+        z_all = np.r_[req.options.zeta, zetas]
+        k_all = np.vstack([ROBOT.stiffness, stiff])
+        x0_all = np.vstack([req.current_state, req.band_states])
+        for move, out in ((rob, robust_ready), (nom, nominal_ready)):
+            x_all = rk_motion_vibration(ROBOT, z_all, move.profile, x0_all, stiffness=k_all,
+                                        rtol=1e-9, atol=1e-14)  # every model at once
+            for i, (z, k, x) in enumerate(zip(z_all, k_all, x_all, strict=True)):
+                tm = target_modes(replace(ROBOT, stiffness=k), req.target_q)
                 arr = residual_from_state(tm, float(z), tm.participation @ x[:3],
                                           tm.participation @ x[3:])
                 if move is rob:  # scipy against the piecewise-frozen model: ~1 %
