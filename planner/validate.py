@@ -39,7 +39,7 @@ RTOL = 1e-9
 MAX_STEP_S = 1e-3  # [s] uniform sampling step at most
 MIN_SAMPLES = 401
 REFINE_ABOVE = 0.9  # torque peaks above this fraction of the limit are refined between samples
-REFINE_POINTS, REFINE_ROUNDS = 33, 6  # per peak and round: the bracket shrinks 16x a round
+REFINE_POINTS, REFINE_ROUNDS = 65, 3  # per peak and round: the bracket shrinks 32x a round
 KINDS = (
     "velocity",
     "acceleration",
@@ -258,8 +258,11 @@ def _refine_torque_peaks(traj, robot, t, tau, limit):
     """Add the exact torque peaks between samples: every local maximum of |tau_j| / limit_j
     above REFINE_ABOVE is searched between its neighbouring samples, where the torque is
     smooth: REFINE_POINTS points across the bracket, all peaks in one batch, then again across
-    the best point's neighbours, REFINE_ROUNDS times (the bracket shrinks ~REFINE_POINTS / 2
-    times a round: 2 ms to ~1e-10 s). -> (times, torques), sorted."""
+    the best point's neighbours, REFINE_ROUNDS times (the bracket shrinks (REFINE_POINTS - 1)
+    / 2 times a round: from 2 ms to a last spacing of ~30 ns, where a peak's value is off by
+    ~f'' (30 ns)^2 / 2: 5e-13 of the limit for a curvature of 1e3 limits / s^2). Fewer, larger
+    rounds: a round's Newton-Euler costs more per call than per point. -> (times, torques),
+    sorted."""
     ratio = np.abs(tau) / np.asarray(limit, dtype=float)
     if t.size < 3:
         return t, tau

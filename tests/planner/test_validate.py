@@ -205,3 +205,63 @@ def test_negative_or_infinite_duration_is_reported():
 
     report = validate_trajectory(Odd(), ROBOT)
     assert not report.ok and report.violations[0].kind == "nonfinite"
+
+
+
+
+def _pinocchio_peaks(prof) -> np.ndarray:
+    """max_t |tau_j(t)| of each joint, shape (3,), [N m]: Pinocchio's RNEA on a 20 us grid
+    and the knots (where the torque has kinks), then scipy's bounded search around each
+    joint's best point; independent of the validator's dynamics and search."""
+    import pinocchio as pin  # noqa: PLC0415
+    from scipy.optimize import minimize_scalar  # noqa: PLC0415
+
+    from tests.dynamics.peers import pinocchio_model  # noqa: PLC0415
+
+    model = pinocchio_model(ROBOT)
+    data = model.createData()
+
+    def torque(t: float) -> np.ndarray:
+        q, qd, qdd, _ = (a[0] for a in prof.evaluate(np.array([t])))
+        return np.abs(pin.rnea(model, data, q, qd, qdd))
+
+    grid = np.union1d(np.arange(0.0, prof.duration, 2e-5), prof.knots)
+    values = np.array([torque(t) for t in grid])
+    peaks = values.max(0)
+    for j, k in enumerate(np.argmax(values, axis=0)):
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        best = minimize_scalar(lambda t, j=j: -torque(t)[j], bounds=(lo, hi),
+                               method="bounded", options={"xatol": 1e-12})
+        peaks[j] = max(peaks[j], -float(best.fun))
+    return peaks
+
+
+def test_torque_peaks_between_samples_are_found_to_a_billionth_of_the_limit():
+    """Seeded smooth moves as the OCP's (32 constant-jerk pieces, the least jerk to a random
+    distance, rest to rest): the validator's torque peak of each joint is an independent
+    one to 1e-10 of the limit, also where the 1 ms samples alone miss it by more than the
+    1e-9 tolerance; a limit 1e-8 below that peak is a violation, 1e-10 below it is not."""
+    from dynamics.rigid_body import inverse_dynamics  # noqa: PLC0415
+    from planner.motion.ocp_problem import integrate, project_terminal  # noqa: PLC0415
+
+    rng = np.random.default_rng(5)
+    missed = 0
+    for _ in range(4):
+        q0 = rng.uniform([-1.0, -1.0, 0.6], [1.0, 0.0, 1.8])
+        prof = integrate(q0, project_terminal(np.zeros((32, 3)), 0.015,
+                                              rng.uniform(-1.0, 1.0, 3)), 0.015)
+        q1 = prof.q[-1]
+        sampled = np.abs(inverse_dynamics(ROBOT, *prof.evaluate(sample_times(prof))[:3]))
+        peaks = _pinocchio_peaks(prof)
+        missed += int(np.sum(sampled.max(0) < peaks * (1 - 1e-9)))
+        for joint in range(3):
+            values = {k: np.full(3, 1e9) for k in ("velocity", "acceleration", "jerk",
+                                                    "torque")}  # only this joint's torque
+            values["torque"][joint] = peaks[joint] / 0.97
+            report = validate_trajectory(prof, ROBOT, Limits(**values), q0, q1)
+            assert report.ok, report.message()
+            assert report.peak_ratio["torque"] == pytest.approx(0.97, abs=1e-10)
+            for rel, ok in ((1e-8, False), (1e-10, True)):
+                values["torque"][joint] = peaks[joint] * (1 - rel)
+                assert validate_trajectory(prof, ROBOT, Limits(**values), q0, q1).ok is ok
+    assert missed >= 3  # of 12: peaks that the samples alone would miss
