@@ -82,6 +82,7 @@ def test_gun_blows_times_frequency_names_the_estimate_and_the_setting(client):
     assert r.status_code == 422 and "frequency_hz" in _error_shape(r)["message"]
 
 
+@pytest.mark.exclusive
 def test_a_long_download_streams_and_its_duration_times_rate_is_bounded(server, client):
     body = {**abuse.small_plan(3), "gun": {"frequency_hz": 2.0, "blows": 300}}
     r = client.post("/v1/plans", json=body)
@@ -136,6 +137,7 @@ def test_downloads_beyond_the_bound_get_429(server, client):
         pytest.fail("the download slots were not given back")
 
 
+@pytest.mark.exclusive
 def test_after_a_timeout_the_next_small_plan_succeeds_within_2_s(client):
     body = {**abuse.small_plan(120, "ocp"), "options": {"timing": "ocp", "time_limit_s": 0.3}}
     r = client.post("/v1/plans", json=body)
@@ -146,6 +148,7 @@ def test_after_a_timeout_the_next_small_plan_succeeds_within_2_s(client):
     assert time.perf_counter() - t0 < 2.0
 
 
+@pytest.mark.exclusive
 def test_healthz_stays_fast_while_clients_post_plans(server):
     """40 clients for 6 s (CI's two shared cores; bench/abuse.py runs 100 for 60 s)."""
     load = abuse.health_load(server.url, clients=40, seconds=6.0)

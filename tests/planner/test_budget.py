@@ -50,6 +50,7 @@ def test_min_move_time_is_a_lower_bound_of_ruckigs_own_durations():
         assert bound > 0.2 * move.duration  # and not a useless one
 
 
+@pytest.mark.exclusive
 def test_tiny_limits_are_refused_before_any_move_is_timed():
     lim = ROBOT.limits
     for name, value in (("velocity", 1e-6), ("acceleration", 1e-9), ("jerk", 1e-6)):
@@ -137,6 +138,7 @@ def test_cancelled_generations():
     assert workers.die_with_parent() in (True, False)
 
 
+@pytest.mark.exclusive
 def test_a_timed_out_plan_frees_the_worker_pool_within_1_s():
     from planner import plan as planner_plan
 

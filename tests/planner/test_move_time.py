@@ -114,6 +114,7 @@ def test_matrix_equals_pairwise_calls():
     np.testing.assert_array_equal(rect, m[:7, 10:])
 
 
+@pytest.mark.exclusive
 def test_matrix_is_fast_for_1000_configs():
     c = np.random.default_rng(5).uniform(-3, 3, (1000, 3))
     lim = paper_robot().limits
