@@ -28,10 +28,10 @@ def _exclusive_tests_run_alone(request, tmp_path_factory):
     pending = shared / f"exclusive-pending-{worker}"
     with open(shared / "exclusive.lock", "a") as lock:
         if exclusive:
-            pending.touch()
+            pending.write_text(str(os.getpid()))
             fcntl.flock(lock, fcntl.LOCK_EX)
         else:
-            while any(shared.glob("exclusive-pending-*")):
+            while _announced(shared):
                 time.sleep(0.05)
             fcntl.flock(lock, fcntl.LOCK_SH)
         try:
@@ -40,3 +40,20 @@ def _exclusive_tests_run_alone(request, tmp_path_factory):
             fcntl.flock(lock, fcntl.LOCK_UN)
             if exclusive:
                 pending.unlink(missing_ok=True)
+
+
+def _announced(shared) -> bool:
+    """Whether a live worker waits to run an exclusive test (a dead worker's note is removed:
+    a crashed worker must not stop the others)."""
+    for note in shared.glob("exclusive-pending-*"):
+        try:
+            os.kill(int(note.read_text() or 0), 0)
+        except (ProcessLookupError, ValueError):
+            note.unlink(missing_ok=True)
+            continue
+        except FileNotFoundError:  # its test ended meanwhile
+            continue
+        except PermissionError:  # alive, another user's
+            pass
+        return True
+    return False
