@@ -17,9 +17,11 @@ from dynamics.rigid_body import mass_matrix
 from dynamics.robot import RobotModel
 
 
-def damping_matrix(mass: np.ndarray, shapes: np.ndarray, omega: np.ndarray, zeta: float):
-    """Modal damping C = M Phi diag(2 zeta w) Phi^T M, shape (3, 3), [N m s/rad]."""
-    return mass @ shapes @ np.diag(2 * zeta * omega) @ shapes.T @ mass
+def damping_matrix(mass: np.ndarray, shapes: np.ndarray, omega: np.ndarray, zeta):
+    """Modal damping C = M Phi diag(2 zeta w) Phi^T M, shape (..., 3, 3), [N m s/rad], for
+    mass (3, 3) or (..., 3, 3), shapes (..., 3, 3), omega (..., 3) and zeta scalar or (...)."""
+    scaled = shapes * (2 * np.asarray(zeta, dtype=float)[..., None] * omega)[..., None, :]
+    return mass @ scaled @ np.swapaxes(shapes, -1, -2) @ mass
 
 
 def rk45_impact_response(
@@ -134,9 +136,7 @@ def rk_motion_vibration(robot: RobotModel, zeta, profile, x0=None, stiffness=Non
         q, _, qdd, _ = profile.evaluate(np.array([t]))
         mass = mass_matrix(robot, q)[0]
         modes = generalized_modes(np.broadcast_to(mass, (count, 3, 3)), kmat)
-        phi = modes.shapes  # (K, 3, 3); C = M Phi diag(2 zeta w) Phi^T M per model
-        c = mass @ (phi * (2 * zetas[:, None] * modes.omega)[:, None, :]) @ np.swapaxes(
-            phi, 1, 2) @ mass
+        c = damping_matrix(mass, modes.shapes, modes.omega, zetas)  # (K, 3, 3)
         force = np.einsum("kab,kb->ka", c, y[:, 3:]) + k * y[:, :3]
         acc = -qdd[0] - np.linalg.solve(mass, force.T).T
         return np.concatenate([y[:, 3:], acc], axis=1).ravel()
