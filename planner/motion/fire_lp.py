@@ -234,7 +234,7 @@ def fire_sooner(backend, move: Move, started: float, warm: Profile | None = None
 
     def fire_at(t_scaled: float, passes: int) -> float:
         """The earliest first blow [s] of the LP's moves at T~ (inf if none)."""
-        wait, out = 0.0, math.inf
+        wait, out, last = 0.0, math.inf, None  # last: this T~'s last (a~, its candidate)
         for _ in range(passes):
             if t_scaled * problem.t_ref >= min((c[0] for c in found), default=fire0):
                 break  # no move of this time can fire sooner than one found
@@ -245,11 +245,19 @@ def fire_sooner(backend, move: Move, started: float, warm: Profile | None = None
                 if a is None:
                     solved[key] = None
                     break
-                prof = _profile(problem, t_scaled, a)
-                arrival = residual_of(req, prof, tm)  # kept: the model round and finish
-                solved[key] = arrival.settle_time(tol)
-                found.append((prof.duration + solved[key], t_scaled, prof, arrival))
-                out = min(out, prof.duration + solved[key])
+                if last is not None and np.array_equal(a, last[0]):
+                    # the same vertex at the new weights: the same move and arrival, listed
+                    # again as before, not computed again
+                    _, needed, cand = last
+                else:
+                    prof = _profile(problem, t_scaled, a)
+                    arrival = residual_of(req, prof, tm)  # kept: the model round and finish
+                    needed = arrival.settle_time(tol)
+                    cand = (prof.duration + needed, t_scaled, prof, arrival)
+                last = (a, needed, cand)
+                solved[key] = needed
+                found.append(cand)
+                out = min(out, cand[0])
             if solved[key] is None or solved[key] == wait:
                 break  # the next pass would solve the same LP
             wait = solved[key]
