@@ -226,6 +226,7 @@ def fire_sooner(backend, move: Move, started: float, warm: Profile | None = None
     solved: dict = {}  # (T~, wait of the weights) -> the wait it needed: an LP solved once
     lp = _Lp()
     lin = None
+    correction: list = []  # the model round's correct_to arguments, until an LP needs them
 
     def forget() -> None:
         """The LP's rows changed (its model corrected, or torque rows added)."""
@@ -240,6 +241,8 @@ def fire_sooner(backend, move: Move, started: float, warm: Profile | None = None
                 break  # no move of this time can fire sooner than one found
             key = (t_scaled, wait)
             if key not in solved:
+                if correction:  # the model round, made when an LP first needs it
+                    problem.correct_to(*correction.pop())
                 a = _solve(problem, t_scaled, tm.mode_tip * np.exp(-sigma * wait) / wd, rows,
                            lp, lin)
                 if a is None:
@@ -281,7 +284,9 @@ def fire_sooner(backend, move: Move, started: float, warm: Profile | None = None
                 fire_at(float(t), PASSES)
     if found:  # one model round: the LP's modes along its best move, corrected to the exact
         fire, t_best, prof, arrival = min(found, key=lambda c: c[0])
-        problem.correct_to(prof, t_best, arrival.state[None])
+        # (deferred: when the best already fires on arrival no LP follows, and the torque
+        # stage's LPs are the next to need it)
+        correction.append((prof, t_best, arrival.state[None]))
         forget()
         fire_at(t_best, PASSES)
     # the earliest firing that holds every limit (the validator's word), if sooner; after a
