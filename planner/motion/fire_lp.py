@@ -201,10 +201,11 @@ def _profile(problem, t_scaled: float, a: np.ndarray) -> Profile:
     return integrate(problem.q0, jerk, h)
 
 
-def fire_sooner(backend, move: Move, started: float, warm: Profile | None = None) -> Move:
+def fire_sooner(backend, move: Move, started: float, warm: Profile | None = None,
+                tm=None) -> Move:
     """`move` (an OCP move that waits before its first blow), or a finer LP move that fires
     sooner under the model of record and holds every limit (module docstring); warm: ruckig's
-    time-optimal move for the request, if the caller has it."""
+    time-optimal move for the request, tm: the target's modes, if the caller has them."""
     from planner.motion.ocp_problem import MoveProblem  # noqa: PLC0415 -- no import cycle
 
     req = move.request
@@ -216,7 +217,7 @@ def fire_sooner(backend, move: Move, started: float, warm: Profile | None = None
     if warm is None:
         warm = ruckig_profile(req.current_q, req.target_q, lim.velocity, lim.acceleration,
                               lim.jerk)
-    problem = MoveProblem(replace(backend, n_intervals=FINE_INTERVALS), req, warm)
+    problem = MoveProblem(replace(backend, n_intervals=FINE_INTERVALS), req, warm, tm)
     tm, zeta = problem.tm, req.options.zeta
     wd = tm.omega * math.sqrt(1 - zeta**2)
     sigma = zeta * tm.omega

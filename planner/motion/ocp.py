@@ -161,7 +161,7 @@ class OcpBackend:
             except RivetplanError:
                 pass  # e.g. ruckig breaks a torque limit: solve the OCP
         def refine(move: Move) -> Move | None:  # the fine LP's move, if it fires sooner
-            fine = fire_sooner(self, move, started, warm)
+            fine = fire_sooner(self, move, started, warm, problem.tm)
             return None if fine is move else fine
 
         try:

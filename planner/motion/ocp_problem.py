@@ -30,6 +30,7 @@ from planner.motion.move import Arrival, Move, Profile, fast_target_modes, resid
 from planner.motion.request import MoveRequest
 
 if TYPE_CHECKING:
+    from dynamics.response import TargetModes
     from planner.motion.ocp import OcpBackend
 
 logger = logging.getLogger(__name__)
@@ -129,8 +130,10 @@ def get_model(robot: RobotModel, n: int, velocity: bool, torque: str,
 class MoveProblem:
     """One move's parameters, bounds and warm start for the cached NLPs, and its solve."""
 
-    def __init__(self, backend: OcpBackend, request: MoveRequest, warm: Profile):
-        """backend : OcpBackend (its configuration); warm : ruckig's time-optimal profile."""
+    def __init__(self, backend: OcpBackend, request: MoveRequest, warm: Profile,
+                 tm: TargetModes | None = None):
+        """backend : OcpBackend (its configuration); warm : ruckig's time-optimal profile;
+        tm : the target's modes, if the caller has them (`fast_target_modes`)."""
         self.backend, self.request, self.warm = backend, request, warm
         self.n = backend.n_intervals
         lim, opt = request.limits, request.options
@@ -138,7 +141,7 @@ class MoveProblem:
         delta = request.distance
         self.scale = float(np.max(np.abs(delta)))
         self.t_ref = warm.duration
-        self.tm = fast_target_modes(request.robot, request.target_q)
+        self.tm = tm if tm is not None else fast_target_modes(request.robot, request.target_q)
         tip = self.tm.mode_tip
         tol = opt.settle_tolerance_m
         # scales: the first mode's, unless the tip hardly sees it (then the most visible one);
