@@ -6,7 +6,9 @@
    says done), the planner's own solve time and what the service adds (the difference), and
    the download sizes of the 100-hole plan in every format, plain and gzip.
 2. Load: 8 concurrent clients for 30 s on a mix of reads, suitability checks, small plans and
-   downloads; throughput and errors (any non-2xx, any transport error).
+   downloads; throughput, refusals by design (429 busy: more streaming downloads or plans
+   than the service's limits allow; a client retries after its Retry-After) and errors (any
+   other non-2xx, any transport error).
 
 Usage: python bench/service.py [--repeats 5] [--clients 8] [--seconds 30] [--timing ocp]
 Loopback only; every loop is bounded.
@@ -143,9 +145,10 @@ def load(url: str, clients: int, seconds: float, plan_id: str, timing: str) -> N
     mix = [("GET", f"/v1/plans/{plan_id}", None)] * 4 + [("GET", "/v1/robot", None)] * 2 + [
         ("POST", "/v1/suitability", check)] * 2 + [("POST", "/v1/plans", small)] + [
         ("GET", f"/v1/plans/{plan_id}/trajectory?format=csv&rate_hz=10", None)]
-    counts = {"ok": 0, "errors": 0}
+    counts = {"ok": 0, "busy": 0, "errors": 0}
     by_kind: dict[str, list[float]] = {}
     errors: list[str] = []
+    busy: list[str] = []  # the first refusal, as an example
     lock = threading.Lock()
     end = time.monotonic() + seconds
 
@@ -157,16 +160,19 @@ def load(url: str, clients: int, seconds: float, plan_id: str, timing: str) -> N
                 t0 = time.perf_counter()
                 try:
                     r = c.request(method, path, json=body)
-                    ok = 200 <= r.status_code < 300
+                    kind = ("ok" if 200 <= r.status_code < 300 else
+                            "busy" if r.status_code == 429 else "errors")
                     why = f"{method} {path}: {r.status_code} {r.text[:200]}"
                 except httpx.HTTPError as exc:
-                    ok, why = False, f"{method} {path}: {exc!r}"
+                    kind, why = "errors", f"{method} {path}: {exc!r}"
                 dt = time.perf_counter() - t0
                 with lock:
-                    counts["ok" if ok else "errors"] += 1
+                    counts[kind] += 1
                     by_kind.setdefault(f"{method} {path.split('?')[0]}", []).append(dt)
-                    if not ok and len(errors) < 5:
+                    if kind == "errors" and len(errors) < 5:
                         errors.append(why)
+                    elif kind == "busy" and not busy:
+                        busy.append(why)
 
     threads = [threading.Thread(target=worker, args=(i,)) for i in range(clients)]
     t0 = time.perf_counter()
@@ -175,12 +181,15 @@ def load(url: str, clients: int, seconds: float, plan_id: str, timing: str) -> N
     for t in threads:
         t.join()
     wall = time.perf_counter() - t0
-    total = counts["ok"] + counts["errors"]
+    total = sum(counts.values())
     print(f"\nload: {clients} clients for {wall:.1f} s: {total} requests, "
-          f"{total / wall:.1f} req/s, {counts['errors']} errors")
+          f"{total / wall:.1f} req/s, {counts['busy']} refused busy (429, by design), "
+          f"{counts['errors']} errors")
     for kind, ts in sorted(by_kind.items()):
         print(f"  {kind:<48} n={len(ts):>5}  p50 {pct(ts, 50) * 1e3:8.1f} ms  "
               f"p95 {pct(ts, 95) * 1e3:8.1f} ms")
+    for why in busy:
+        print(f"  refused, e.g.: {why}")
     for why in errors:
         print(f"  error: {why}")
 
