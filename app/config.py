@@ -24,6 +24,7 @@ Every setting has a default that serves one cell on one machine (API.md, "Settin
 | RIVETPLAN_MAX_MOVE_SAMPLES | 60000 | one move's validation samples at 1 ms: a 60 s move (413) |
 | RIVETPLAN_MAX_DOWNLOAD_SAMPLES | 10000000 | rows of one download, duration x rate_hz (413) |
 | RIVETPLAN_MAX_DOWNLOADS | 2 | trajectory downloads streaming at once; more get 429 busy |
+| RIVETPLAN_DOWNLOAD_SPOOL_SAMPLES | 500000 | rows up to which a download is sampled once |
 | RIVETPLAN_MIN_FREE_BYTES | 50000000 | less free space: /readyz 503 store_unavailable |
 | RIVETPLAN_JOINT_NAMES | the robot model's (j1,j2,j3) | joint names of the downloads, `a,b,c` |
 | RIVETPLAN_BASE_FRAME | base_link | frame_id of the joint_trajectory download's header |
@@ -93,6 +94,10 @@ class Settings(BaseSettings):
     max_download_samples: int = Field(default=_BUDGET.max_download_samples, ge=1,
                                       description="rows of one download (duration x rate)")
     max_downloads: int = Field(default=2, ge=1, description="downloads streaming at once")
+    download_spool_samples: int = Field(
+        default=500_000, ge=0, description="rows up to which a json or joint_trajectory "
+        "download keeps its later columns in temporary files (one sampling pass) instead of "
+        "sampling the plan again per column")
     min_free_bytes: int = Field(default=50_000_000, ge=0,
                                 description="free space the store needs to be ready [B]")
 

@@ -25,8 +25,12 @@ order, the `hole` channel's value), "id", "arrival_s", "fire_s" (first blow), "d
 
 Writers yield the document in chunks of rows (a download streams, however long the plan).
 They take a `Trajectory` or a callable giving a fresh iterator over its pieces
-(`PlanTrajectory.iter_sample`): the rows are then sampled as they are written, a piece at a
-time, and the memory does not grow with the plan's length.
+(`PlanTrajectory.iter_sample`): the rows are then sampled a piece at a time as they are
+written, and the memory does not grow with the plan's length. The columnar documents (json,
+and joint_trajectory's companion keys) send their first column as it is sampled; with `spool`
+(the default) they keep the others' text in temporary files (in memory up to SPOOL_BYTES each,
+then on disk: about the document's size) until it is their turn, so that a plan is sampled
+once, and without it they sample it again for each column (json: 11 passes; no disk).
 Floats are written with Python's shortest round-tripping repr, so `read_json` and `read_csv`
 give back the very same numbers.
 """
@@ -36,7 +40,9 @@ from __future__ import annotations
 import csv
 import io
 import json
+import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,6 +61,8 @@ MEDIA_TYPES = {"json": "application/json", "csv": "text/csv; charset=utf-8",
 SUFFIXES = {"json": "json", "csv": "csv", "joint_trajectory": "joint_trajectory.json"}
 DEFAULT_FRAME_ID = "base_link"
 CHUNK_ROWS = 4096
+SPOOL_BYTES = 1 << 20  # a held-back column's text in memory up to this, then on disk
+READ_BYTES = 1 << 16  # a held-back column is sent in blocks of this size
 CHANNELS = Trajectory.CHANNELS  # q, qd, qdd, tau_rigid, tau_gravity, tau_impact, tau_total, ...
 EVENT_COLUMNS = ("hole_id", "fire_s", "departure_s")
 NS = 1_000_000_000
@@ -146,17 +154,55 @@ def _first(pieces: Pieces) -> Trajectory:
     return next(iter(pieces()))
 
 
-def _json_column(pieces: Pieces, get: Callable[[Trajectory], np.ndarray]) -> Iterator[bytes]:
-    """A JSON array of one column over every piece (rows of 2-d values are arrays), in
-    chunks of rows: the memory is one piece's."""
-    yield b"["
-    first = True
-    for piece in pieces():
-        values = np.asarray(get(piece))
+class _Columns:
+    """JSON arrays of columns 1.. sent after a first part of the document that one pass over
+    the pieces writes. With `spool` that pass also keeps their text, in temporary files (in
+    memory up to SPOOL_BYTES each, then on disk), and each is sent from its file; without,
+    each column takes one more pass of its own (a plan sampled again per column: no disk).
+
+    passes : callable giving a fresh iterator of (piece, the indices of its rows to write,
+        or None for all); getters[k](piece) : column k's values of a piece (k >= 1)
+    """
+
+    def __init__(self, stack: ExitStack, passes, getters: dict, spool: bool):
+        self.passes, self.getters, self.spool = passes, getters, spool
+        self.files = {k: stack.enter_context(tempfile.SpooledTemporaryFile(SPOOL_BYTES))
+                      for k in getters} if spool else {}
+        self.started = dict.fromkeys(getters, False)
+
+    def _text(self, k: int, piece: Trajectory, keep) -> bytes:
+        values = np.asarray(self.getters[k](piece))
+        values = values if keep is None else values[keep]
+        out = []
         for sl in _chunks(len(values)):
-            yield (("" if first else ",") + _dumps(values[sl].tolist())[1:-1]).encode()
-            first = False
-    yield b"]"
+            out.append(("," if self.started[k] else "") + _dumps(values[sl].tolist())[1:-1])
+            self.started[k] = True
+        return "".join(out).encode()
+
+    def add(self, piece: Trajectory, keep=None) -> None:
+        """The first pass's piece: every column's text kept (with `spool`)."""
+        for k, f in self.files.items():
+            f.write(self._text(k, piece, keep))
+
+    def held(self, k: int) -> Iterator[bytes]:
+        """Column k's JSON array."""
+        yield b"["
+        if self.spool:
+            f = self.files[k]
+            f.seek(0)
+            while block := f.read(READ_BYTES):
+                yield block
+        else:
+            for piece, keep in self.passes():
+                if text := self._text(k, piece, keep):
+                    yield text
+        yield b"]"
+
+
+def _json_text(values, first: bool) -> str:
+    """Values as the continuation of a JSON array's elements (rows of 2-d values are arrays)."""
+    return "".join(("" if first and i == 0 else ",") + _dumps(values[sl].tolist())[1:-1]
+                   for i, sl in enumerate(_chunks(len(values))))
 
 
 def csv_header(joints: int = 3, events: bool = True) -> list[str]:
@@ -171,21 +217,33 @@ def _events_json(events: Sequence[HoleEvent]) -> str:
 
 
 def iter_json(source: Source, *, events: Sequence[HoleEvent] = (),
-              joint_names: Sequence[str] | None = None) -> Iterator[bytes]:
-    """Columnar JSON: one pass over the pieces per column (the memory is one piece's)."""
+              joint_names: Sequence[str] | None = None, spool: bool = True) -> Iterator[bytes]:
+    """Columnar JSON: t as the pieces are sampled, then the other columns (`_Columns`: kept
+    from that one pass with `spool` and a streamed source, else one pass each; the memory is
+    one piece's, and the spooled columns' SPOOL_BYTES each)."""
     pieces = _pieces(source)
-    head = _first(pieces)
-    names = list(joint_names or head.joint_names)
-    yield (f'{{"joint_names":{_dumps(names)},'
-           f'"rate_hz":{_dumps(float(head.rate_hz))},"t":').encode()
-    yield from _json_column(pieces, lambda p: p.t)
-    for name in CHANNELS:
-        yield f',"{name}":'.encode()
-        yield from _json_column(pieces, lambda p, name=name: getattr(p, name))
-    yield b',"phase":'
-    yield from _json_column(pieces, lambda p: p.phase)
-    yield b',"hole":'
-    yield from _json_column(pieces, lambda p: p.hole)
+    keys = ("t", *CHANNELS, "phase", "hole")
+    getters = {k: (lambda p, key=key: getattr(p, key)) for k, key in enumerate(keys) if k}
+    with ExitStack() as stack:
+        cols = _Columns(stack, lambda: ((p, None) for p in pieces()), getters,
+                        spool and not isinstance(source, Trajectory))
+        head, first = None, True
+        for piece in pieces():
+            if head is None:
+                head = piece
+                names = list(joint_names or head.joint_names)
+                yield (f'{{"joint_names":{_dumps(names)},'
+                       f'"rate_hz":{_dumps(float(head.rate_hz))},"t":[').encode()
+            if len(piece):
+                yield _json_text(np.asarray(piece.t), first).encode()
+                first = False
+            cols.add(piece)
+        if head is None:
+            _first(pieces)  # no piece at all: the same error as a writer always gave
+        yield b"]"
+        for k, key in enumerate(keys[1:], start=1):
+            yield f',"{key}":'.encode()
+            yield from cols.held(k)
     yield b',"events":' + _events_json(events).encode() + b"}"
 
 
@@ -252,37 +310,47 @@ def _ros_pieces(pieces: Pieces) -> Iterator[tuple[Trajectory, np.ndarray]]:
 def iter_joint_trajectory(source: Source, *, events: Sequence[HoleEvent] = (),
                           joint_names: Sequence[str] | None = None,
                           frame_id: str = DEFAULT_FRAME_ID,
-                          effort: str = "none") -> Iterator[bytes]:
-    """ROS 2 JointTrajectory JSON: the points in one pass over the pieces, then one pass
-    each for the companion phase and hole (the memory is one piece's, twice)."""
+                          effort: str = "none", spool: bool = True) -> Iterator[bytes]:
+    """ROS 2 JointTrajectory JSON: the points as the pieces are sampled, then the companion
+    phase and hole (`_Columns`, as `iter_json`; the memory is one piece's, twice)."""
     effort = check_effort(effort)
     pieces = _pieces(source)
-    names = list(joint_names or _first(pieces).joint_names)
     header = {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": frame_id}
-    yield f'{{"header":{_dumps(header)},"joint_names":{_dumps(names)},"points":['.encode()
-    k = 0
-    for traj, keep in _ros_pieces(pieces):
-        tau = {"rigid": traj.tau_rigid, "total": traj.tau_total}.get(effort)
-        for sl in _chunks(len(keep)):
-            idx = keep[sl]
-            efforts = tau[idx].tolist() if tau is not None else [[]] * idx.size
-            points = [{"positions": p, "velocities": v, "accelerations": a, "effort": e,
-                       "time_from_start": tfs}
-                      for p, v, a, e, tfs in zip(traj.q[idx].tolist(), traj.qd[idx].tolist(),
-                                                 traj.qdd[idx].tolist(), efforts,
-                                                 time_from_start(traj.t[idx]), strict=True)]
-            yield (("," if k else "") + _dumps(points)[1:-1]).encode()
-            k += 1
-    yield b'],"events":' + _events_json(events).encode()
-    for key in ("phase", "hole"):
-        yield f',"{key}":['.encode()
-        first = True
+
+    def head(names) -> bytes:
+        return (f'{{"header":{_dumps(header)},"joint_names":{_dumps(list(names))},'
+                f'"points":[').encode()
+
+    with ExitStack() as stack:
+        cols = _Columns(stack, lambda: _ros_pieces(pieces),
+                        {1: lambda p: p.phase, 2: lambda p: p.hole},
+                        spool and not isinstance(source, Trajectory))
+        k = 0
+        started = bool(joint_names)
+        if started:  # sent before any sampling: the first byte at once
+            yield head(joint_names)
         for traj, keep in _ros_pieces(pieces):
-            values = np.asarray(getattr(traj, key))[keep]
-            for sl in _chunks(len(values)):
-                yield (("" if first else ",") + _dumps(values[sl].tolist())[1:-1]).encode()
-                first = False
-        yield b"]"
+            if not started:
+                yield head(traj.joint_names)
+                started = True
+            tau = {"rigid": traj.tau_rigid, "total": traj.tau_total}.get(effort)
+            for sl in _chunks(len(keep)):
+                idx = keep[sl]
+                efforts = tau[idx].tolist() if tau is not None else [[]] * idx.size
+                points = [{"positions": p, "velocities": v, "accelerations": a, "effort": e,
+                           "time_from_start": tfs}
+                          for p, v, a, e, tfs in zip(traj.q[idx].tolist(), traj.qd[idx].tolist(),
+                                                     traj.qdd[idx].tolist(), efforts,
+                                                     time_from_start(traj.t[idx]), strict=True)]
+                yield (("," if k else "") + _dumps(points)[1:-1]).encode()
+                k += 1
+            cols.add(traj, keep)
+        if not started:  # no sample at all: the joint names of the (empty) first piece
+            yield head(_first(pieces).joint_names)
+        yield b'],"events":' + _events_json(events).encode()
+        for c, key in ((1, "phase"), (2, "hole")):
+            yield f',"{key}":'.encode()
+            yield from cols.held(c)
     yield b"}"
 
 
@@ -291,14 +359,16 @@ WRITERS = {"json": iter_json, "csv": iter_csv, "joint_trajectory": iter_joint_tr
 
 def iter_format(source: Source, fmt: str, *, events: Sequence[HoleEvent] = (),
                 joint_names: Sequence[str] | None = None, frame_id: str = DEFAULT_FRAME_ID,
-                effort: str = "none") -> Iterator[bytes]:
+                effort: str = "none", spool: bool = True) -> Iterator[bytes]:
     """The download of `source` in format `fmt` (one of FORMATS), in chunks.
 
     source : a Trajectory, or a callable giving a fresh iterator over its pieces (e.g.
         `lambda: plan_trajectory.iter_sample(rate_hz, rows)`): the writers then sample the
         rows as they are sent, and the memory does not grow with the plan's length;
     events : the planned holes' HoleEvents; joint_names : override of the joint names;
-    frame_id, effort : joint_trajectory only (the header's frame; what `effort` holds).
+    frame_id, effort : joint_trajectory only (the header's frame; what `effort` holds);
+    spool : a streamed json or joint_trajectory document keeps its later columns in temporary
+        files (disk about the document's size) instead of sampling the plan again per column.
     The arguments are checked here, before the first chunk (InvalidParameterError).
     """
     if fmt not in WRITERS:
@@ -309,8 +379,11 @@ def iter_format(source: Source, fmt: str, *, events: Sequence[HoleEvent] = (),
         joint_names = check_joint_names(joint_names, n_dof)
     if fmt == "joint_trajectory":
         return iter_joint_trajectory(source, events=events, joint_names=joint_names,
-                                     frame_id=frame_id, effort=check_effort(effort))
+                                     frame_id=frame_id, effort=check_effort(effort),
+                                     spool=spool)
     check_effort(effort)
+    if fmt == "json":
+        return iter_json(source, events=events, joint_names=joint_names, spool=spool)
     return WRITERS[fmt](source, events=events, joint_names=joint_names)
 
 

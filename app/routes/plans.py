@@ -289,16 +289,20 @@ def _download(state: ServiceState, plan_id: str, format: str, rate_hz: float, ef
               joint_names: list[str] | None) -> StreamingResponse:
     """Streams: the rows are sampled PIECE_ROWS at a time as they are sent (memory independent
     of the plan's length); duration x rate_hz is bounded (413), and so is the number of
-    downloads streaming at once (429)."""
+    downloads streaming at once (429). Up to RIVETPLAN_DOWNLOAD_SPOOL_SAMPLES rows, the plan
+    is sampled once (`planner.export`'s spool: temporary files of about the download's
+    size)."""
     record = _done(state, plan_id)
     names = tuple(joint_names) if joint_names else (state.settings.joint_names
                                                     or robot_joint_names(state.robot))
     plan_traj = _cache.get(state, record)
     check_download(plan_traj.duration, rate_hz, state.settings.budget())
     events = events_of((record.result or {}).get("holes", []))
+    # a long download samples the plan once per column instead of filling the temp disk
+    spool = plan_traj.duration * rate_hz <= state.settings.download_spool_samples
     chunks = iter_format(lambda: plan_traj.iter_sample(rate_hz, PIECE_ROWS), format,
                          events=events, joint_names=names, frame_id=state.settings.base_frame,
-                         effort=effort)  # its arguments checked (422) before a slot is taken
+                         effort=effort, spool=spool)  # arguments checked (422) before a slot
     slots = _download_slots(state)
     slots.take()
     name = f"plan-{record.id}-{rate_hz:g}hz.{SUFFIXES[format]}"

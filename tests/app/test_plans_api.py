@@ -19,6 +19,7 @@ from app.main import create_app
 from app.store import decode_trajectory
 from dynamics.robot import Limits, paper_robot
 from dynamics.vibration_map import MapGrid, build_map
+from planner.trajectory import PlanTrajectory
 from planner.validate import validate_trajectory
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -193,6 +194,35 @@ def test_downloads_are_gzipped_when_accepted(client, planned):
     plain = client.get(url, headers={"accept-encoding": "identity"})
     assert "content-encoding" not in plain.headers
     assert plain.content == zipped.content  # httpx decodes the gzip
+
+
+@pytest.mark.parametrize("fmt", ["json", "joint_trajectory", "csv"])
+def test_downloads_sampled_once_or_per_column_are_the_same_bytes(client, planned, fmt,
+                                                                 monkeypatch):
+    """Up to RIVETPLAN_DOWNLOAD_SPOOL_SAMPLES rows a download samples the plan once (its
+    later columns in temporary files); above, once per column. The same document either way."""
+    url = f"/v1/plans/{planned.json()['id']}/trajectory"
+    params = {"format": fmt, "rate_hz": 100}
+    spooled = client.get(url, params=params)
+    state = client.app.state.service
+    passes = []
+    real = PlanTrajectory.iter_sample
+
+    def counted(self, *args, **kwargs):
+        passes.append(1)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(PlanTrajectory, "iter_sample", counted)
+    again = client.get(url, params=params)
+    monkeypatch.setattr(state, "settings",
+                        state.settings.model_copy(update={"download_spool_samples": 0}))
+    once_per_column = len(passes)
+    resampled = client.get(url, params=params)
+    assert spooled.status_code == again.status_code == resampled.status_code == 200
+    assert resampled.content == spooled.content == again.content
+    assert once_per_column == 1
+    per_column = {"json": 11, "joint_trajectory": 3, "csv": 1}[fmt]  # t or the points first
+    assert len(passes) - once_per_column == per_column
 
 
 @pytest.mark.parametrize("kind", ["order", "torques", "deflection"])

@@ -188,3 +188,28 @@ def test_streamed_pieces_write_the_same_bytes_as_the_whole(fmt):
         assert formats.write(_pieces_of(traj, cuts), fmt, **options) == whole, cuts
     if fmt == "joint_trajectory":
         assert len(json.loads(whole)["points"]) == len(traj) - 1
+
+
+@pytest.mark.parametrize("fmt", formats.FORMATS)
+@pytest.mark.parametrize("spool", [True, False])
+def test_streamed_writers_sample_the_plan_once_when_spooling(fmt, spool, monkeypatch):
+    """A streamed download asks for the pieces once (each pass samples the whole plan
+    again) when it spools, and once per held-back column when it does not (json: t, then 11
+    columns; joint_trajectory: the points, then phase and hole). The spooled columns go
+    through temporary files, here a few bytes in memory and the rest on disk, read back in
+    odd-sized blocks: the bytes are those written from the whole Trajectory either way."""
+    monkeypatch.setattr(formats, "SPOOL_BYTES", 16)
+    monkeypatch.setattr(formats, "READ_BYTES", 7)
+    traj = synthetic(formats.CHUNK_ROWS + 40)
+    options = {"events": EVENTS, "spool": spool}
+    whole = formats.write(traj, fmt, **options)
+    pieces = _pieces_of(traj, [5, formats.CHUNK_ROWS + 3])
+    passes = []
+
+    def counted():
+        passes.append(1)
+        return pieces()
+
+    assert formats.write(counted, fmt, **options) == whole
+    later = {"json": 2 + len(formats.CHANNELS), "csv": 0, "joint_trajectory": 2}[fmt]
+    assert len(passes) == 1 + (0 if spool else later)
