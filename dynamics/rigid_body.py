@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from weakref import WeakKeyDictionary
 
 import casadi as ca
 import numpy as np
@@ -123,12 +124,20 @@ def casadi_dynamics(robot: RobotModel) -> CasadiDynamics:
     return _casadi_cached(_RobotKey(robot))
 
 
+_KEYS: WeakKeyDictionary = WeakKeyDictionary()  # robot -> repr(to_dict()), per instance
+
+
 class _RobotKey:
-    """Hashable wrapper so the symbolic derivation runs once per distinct robot."""
+    """Hashable wrapper so the symbolic derivation runs once per distinct robot. The key is
+    made once per RobotModel instance (its arrays are read-only): building it was ~1 % of a
+    leg, 8 calls a leg."""
 
     def __init__(self, robot: RobotModel):
         self.robot = robot
-        self._key = repr(robot.to_dict())
+        key = _KEYS.get(robot)
+        if key is None:
+            key = _KEYS[robot] = repr(robot.to_dict())
+        self._key = key
 
     def __hash__(self):
         return hash(self._key)

@@ -11,6 +11,7 @@ import logging
 import math
 from dataclasses import replace
 from typing import TYPE_CHECKING
+from weakref import WeakKeyDictionary
 
 import numpy as np
 
@@ -76,9 +77,18 @@ def _jerk_metric_inverse(n: int) -> np.ndarray:
     return _METRICS[n]
 
 
+_KEYS: WeakKeyDictionary = WeakKeyDictionary()  # robot -> its `_dynamics_key`
+
+
 def _dynamics_key(robot: RobotModel) -> str:
-    d = robot.to_dict()
-    return repr({k: d[k] for k in ("masses", "lengths", "com", "inertia", "gravity")})
+    """The rigid-body numbers the NLPs depend on, as a cache key (made once per RobotModel
+    instance: its arrays are read-only)."""
+    key = _KEYS.get(robot)
+    if key is None:
+        d = robot.to_dict()
+        key = _KEYS[robot] = repr({k: d[k] for k in ("masses", "lengths", "com", "inertia",
+                                                      "gravity")})
+    return key
 
 
 TORQUE_MODES = ("none", "linear", "exact")
