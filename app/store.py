@@ -56,7 +56,14 @@ from dynamics.errors import InvalidParameterError
 from dynamics.impact import Gun
 from dynamics.response import TargetModes
 from dynamics.robot import Limits, RobotModel
-from planner.motion.move import Move, Profile, residual_of
+from planner.motion.move import (
+    Arrival,
+    Move,
+    Profile,
+    arrival_from_state,
+    fast_target_modes,
+    residual_of,
+)
 from planner.motion.request import MoveOptions, MoveRequest
 from planner.trajectory import DwellSegment, MoveSegment, PlanTrajectory
 
@@ -374,7 +381,10 @@ def _move(seg: MoveSegment) -> dict:
             "options": req.options.to_dict(), "knots": _arr(p.knots), "q": _arr(p.q),
             "qd": _arr(p.qd), "qdd": _arr(p.qdd), "jerk": _arr(p.jerk),
             "current_state": _arr(req.current_state),
-            "departure_state": None if seg.departure_state is None else _arr(seg.departure_state)}
+            "departure_state": None if seg.departure_state is None else _arr(seg.departure_state),
+            # the arrival under the model of record: decoding need not integrate the move again
+            "arrival_state": _arr(move.residual.state),
+            "arrival_transition": _arr(move.residual.transition)}
 
 
 def _dwell(seg: DwellSegment) -> dict:
@@ -408,6 +418,16 @@ def _tm(d: dict) -> TargetModes:
     return TargetModes(*(np.array(d[k]) for k in ("omega", "shapes", "mass", "jacobian")))
 
 
+def _arrival(req: MoveRequest, profile: Profile, d: dict) -> Arrival:
+    """A stored move's arrival: from its stored state (the same numbers as `residual_of`, a
+    fifth of its time: a 5000-hole plan's first download waited ~10 s for it), or, for a
+    plan stored before the state was, integrated again."""
+    if "arrival_state" not in d:
+        return residual_of(req, profile)
+    return arrival_from_state(fast_target_modes(req.robot, req.target_q), req.options.zeta,
+                              d["arrival_state"], np.array(d["arrival_transition"]))
+
+
 def decode_trajectory(data: bytes) -> PlanTrajectory:
     """The `PlanTrajectory` that `encode_trajectory` stored."""
     doc = json.loads(zlib.decompress(data))
@@ -425,7 +445,7 @@ def decode_trajectory(data: bytes) -> PlanTrajectory:
                                 else np.array(d[k], dtype=float)
                                 for k in ("knots", "q", "qd", "qdd", "jerk")))
             move = Move(request=req, profile=profile, backend=d["backend"], status=d["status"],
-                        residual=residual_of(req, profile), solve_time_s=d["solve_time_s"])
+                        residual=_arrival(req, profile, d), solve_time_s=d["solve_time_s"])
             dep = d.get("departure_state")
             segments.append(MoveSegment(t0=d["t0"], move=move, target=_tm(d["target"]),
                                         departure_state=None if dep is None else np.array(dep)))

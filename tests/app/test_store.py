@@ -6,7 +6,9 @@ Every test that takes `store_url` runs twice: on a SQLite file and on a real Pos
 
 from __future__ import annotations
 
+import json
 import sqlite3
+import zlib
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
@@ -15,6 +17,7 @@ import pytest
 from app.store import Store, decode_trajectory, encode_trajectory
 from dynamics.impact import Gun
 from dynamics.robot import paper_robot
+from planner.motion.move import residual_of
 from planner.motion.request import MoveRequest
 from planner.motion.toppra_backend import ToppraBackend
 from planner.trajectory import DwellSegment, MoveSegment, PlanTrajectory, dwell_target
@@ -52,6 +55,34 @@ def test_stored_trajectory_samples_exactly_like_the_planned_one(plan_trajectory,
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert list(a.phase) == list(b.phase) and list(a.hole) == list(b.hole)
     np.testing.assert_array_equal(back.breakpoints, plan_trajectory.breakpoints)
+
+
+def test_stored_moves_keep_their_arrival_and_old_blobs_integrate_it_again(plan_trajectory,
+                                                                          monkeypatch):
+    """The arrival under the model of record is stored with each move: decoding gives the
+    planned Arrival itself, without integrating the move again. A plan stored before that
+    (no arrival keys) decodes to the same numbers, integrated again."""
+    blob = encode_trajectory(plan_trajectory, ROBOT.limits)
+    doc = json.loads(zlib.decompress(blob))
+    for seg in doc["segments"]:
+        seg.pop("arrival_state", None)
+        seg.pop("arrival_transition", None)
+    old = zlib.compress(json.dumps(doc).encode())
+    planned = [s.move for s in plan_trajectory.segments if isinstance(s, MoveSegment)]
+    decoded_old = decode_trajectory(old)
+    with monkeypatch.context() as m:  # a blob with the arrivals never integrates a move
+        m.setattr("app.store.residual_of", lambda *a: pytest.fail("integrated again"))
+        decoded = decode_trajectory(blob)
+    for back in (decoded, decoded_old):
+        moves = [s.move for s in back.segments if isinstance(s, MoveSegment)]
+        assert len(moves) == len(planned) == 2
+        for got, want in zip(moves, planned, strict=True):
+            again = residual_of(want.request, want.profile)  # what decoding computed before
+            for field in ("state", "transition", "eta", "eta_dot", "energy", "tip_amplitude",
+                          "tip_deflection", "amplitudes"):
+                np.testing.assert_array_equal(getattr(got.residual, field),
+                                              getattr(again, field), err_msg=field)
+            np.testing.assert_array_equal(got.residual.state, want.residual.state)
 
 
 def test_stored_trajectory_is_smaller_than_its_samples(plan_trajectory):
