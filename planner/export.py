@@ -40,6 +40,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import ExitStack
@@ -53,6 +54,8 @@ from planner.pattern import pattern_to_dict
 from planner.request import PlanRequest
 from planner.result import PlanResult
 from planner.trajectory import JOINT_NAMES, Trajectory
+
+logger = logging.getLogger(__name__)
 
 FORMATS = ("json", "csv", "joint_trajectory")
 EFFORTS = ("none", "rigid", "total")
@@ -180,9 +183,20 @@ class _Columns:
         return "".join(out).encode()
 
     def add(self, piece: Trajectory, keep=None) -> None:
-        """The first pass's piece: every column's text kept (with `spool`)."""
-        for k, f in self.files.items():
-            f.write(self._text(k, piece, keep))
+        """The first pass's piece: every column's text kept (with `spool`). A temporary file
+        that cannot be written (TMPDIR full or read-only) ends the spooling: nothing of
+        these columns was sent yet, so each is then sampled again, the same bytes."""
+        if not self.spool:
+            return
+        try:
+            for k, f in self.files.items():
+                f.write(self._text(k, piece, keep))
+        except OSError as exc:
+            logger.warning("download spool failed (%s): sampling each column again", exc)
+            self.spool = False
+            self.started = dict.fromkeys(self.getters, False)
+            for f in self.files.values():
+                f.close()
 
     def held(self, k: int) -> Iterator[bytes]:
         """Column k's JSON array."""

@@ -213,3 +213,27 @@ def test_streamed_writers_sample_the_plan_once_when_spooling(fmt, spool, monkeyp
     assert formats.write(counted, fmt, **options) == whole
     later = {"json": 2 + len(formats.CHANNELS), "csv": 0, "joint_trajectory": 2}[fmt]
     assert len(passes) == 1 + (0 if spool else later)
+
+
+@pytest.mark.parametrize("fmt", ["json", "joint_trajectory"])
+def test_a_spool_that_cannot_be_written_samples_each_column_again(fmt, monkeypatch):
+    """TMPDIR full (the spool's file cannot be made): the download goes on, each held-back
+    column sampled again, and its bytes are the same."""
+    import tempfile  # noqa: PLC0415
+
+    def full(*_a, **_k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(formats, "SPOOL_BYTES", 16)
+    monkeypatch.setattr(tempfile, "TemporaryFile", full)  # what a spool rolls over to
+    traj = synthetic(formats.CHUNK_ROWS + 40)
+    whole = formats.write(traj, fmt, events=EVENTS)
+    pieces = _pieces_of(traj, [5, formats.CHUNK_ROWS + 3])
+    passes = []
+
+    def counted():
+        passes.append(1)
+        return pieces()
+
+    assert formats.write(counted, fmt, events=EVENTS) == whole
+    assert len(passes) == 1 + {"json": 2 + len(formats.CHANNELS), "joint_trajectory": 2}[fmt]
