@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
+from urllib.parse import unquote, urlsplit
 
 import numpy as np
 from sqlalchemy import (
@@ -169,12 +170,28 @@ def _sqlite_pragmas(dbapi_connection, _record) -> None:
     cursor.close()
 
 
+def sqlite_file(url) -> Path | None:
+    """The file of a SQLite URL (str or URL): its database, or the path of a URI filename
+    (`sqlite:///file:PATH?mode=...&uri=true`, which would otherwise be taken for a folder
+    named "file:"); None for another database or one in memory."""
+    parsed = make_url(url)
+    db = parsed.database
+    if parsed.get_backend_name() != "sqlite" or not db or db == ":memory:":
+        return None
+    if str(parsed.query.get("uri", "")).lower() in ("true", "1") and db.startswith("file:"):
+        path = unquote(urlsplit(db).path)
+        if not path or path == ":memory:" or parsed.query.get("mode") == "memory":
+            return None
+        return Path(path)
+    return Path(db)
+
+
 def make_engine(url: str) -> Engine:
     """An engine for `url`; SQLite files get their directory, WAL and synchronous=FULL."""
     parsed = make_url(url)
     if parsed.get_backend_name() == "sqlite":
-        if parsed.database and parsed.database != ":memory:":
-            Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
+        if (path := sqlite_file(parsed)) is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
         engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 10})
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
@@ -213,9 +230,7 @@ class Store:
         self._add_owner_column()
         self._session = sessionmaker(self.engine, expire_on_commit=False)
         self.min_free_bytes = min_free_bytes
-        parsed = make_url(url)
-        self._file = (Path(parsed.database) if parsed.get_backend_name() == "sqlite"
-                      and parsed.database and parsed.database != ":memory:" else None)
+        self._file = sqlite_file(url)
         self._last_error: StoreUnavailableError | None = None
         self._checked: tuple[float, StoreUnavailableError | None] = (-1e9, None)
         self._lock = threading.Lock()

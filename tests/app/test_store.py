@@ -14,7 +14,7 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 import pytest
 
-from app.store import Store, decode_trajectory, encode_trajectory
+from app.store import Store, decode_trajectory, encode_trajectory, sqlite_file
 from dynamics.impact import Gun
 from dynamics.robot import paper_robot
 from planner.motion.move import residual_of
@@ -83,6 +83,26 @@ def test_stored_moves_keep_their_arrival_and_old_blobs_integrate_it_again(plan_t
                 np.testing.assert_array_equal(getattr(got.residual, field),
                                               getattr(again, field), err_msg=field)
             np.testing.assert_array_equal(got.residual.state, want.residual.state)
+
+
+def test_a_sqlite_uri_filename_is_its_path_not_a_folder_named_file(tmp_path, monkeypatch):
+    """`sqlite:///file:PATH?mode=rwc&uri=true` (SQLAlchemy's URI filenames) names PATH: its
+    folder is made there, the free-space check looks there, and no folder "file:" appears
+    where the server runs (the read-only store test had left one in the checkout)."""
+    monkeypatch.chdir(tmp_path)
+    db = tmp_path / "data" / "plans.sqlite3"
+    url = f"sqlite:///file:{db}?mode=rwc&uri=true"
+    assert sqlite_file(url) == db
+    assert sqlite_file(f"sqlite:///{db}") == db
+    assert sqlite_file("sqlite://") is None
+    assert sqlite_file("sqlite:///file:mem?mode=memory&uri=true") is None
+    assert sqlite_file("postgresql+psycopg://u@h/db") is None
+    store = Store(url)
+    store.add_done("p1", datetime.now(UTC), REQUEST, 1, 60.0, RESULT, b"x")
+    assert store.get("p1") is not None and db.is_file()
+    assert not (tmp_path / "file:").exists()
+    assert store._file == db
+    store.close()
 
 
 def test_stored_trajectory_is_smaller_than_its_samples(plan_trajectory):
