@@ -16,55 +16,75 @@ import casadi as ca
 import numpy as np
 
 from dynamics.compiled_code import load_function
-from dynamics.kinematics import _as_poses, chain, cross
+from dynamics.kinematics import _as_poses, chain
 from dynamics.robot import RobotModel
 
 
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for component-major stacks, shape (3, n): one contiguous row per component."""
+    out = np.empty_like(a)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
 def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
-    """Newton-Euler inverse dynamics, world frame, shape (..., 3), [N m]."""
+    """Newton-Euler inverse dynamics, world frame, shape (..., 3), [N m].
+
+    The stack is walked component-major, (3, n): every vector operation runs over one
+    contiguous row of n rather than n tiny (3,) vectors. Link inertias act in each
+    link's frame: I_world v = R (I (R^T v)), three small products instead of forming R I R^T.
+    """
     q = _as_poses(q)
-    qd = np.broadcast_to(_as_poses(qd, "qd"), q.shape)
-    qdd = np.broadcast_to(_as_poses(qdd, "qdd"), q.shape)
-    st = chain(robot, q)
     lead = q.shape[:-1]
-    g = robot.gravity if with_gravity else 0.0
-    w = np.zeros(lead + (3,))
-    wd = np.zeros(lead + (3,))
-    acc = np.broadcast_to(np.array([0.0, 0.0, g]), lead + (3,))  # base accelerates up: gravity
-    prev = np.zeros(lead + (3,))
+    n = int(np.prod(lead, dtype=np.int64))
+    qd = np.broadcast_to(_as_poses(qd, "qd"), q.shape).reshape(n, 3).T
+    qdd = np.broadcast_to(_as_poses(qdd, "qdd"), q.shape).reshape(n, 3).T
+    st = chain(robot, q)
+    rot = np.ascontiguousarray(np.moveaxis(st.rotation.reshape(n, 3, 3, 3), 0, -1))
+    origin = np.ascontiguousarray(np.moveaxis(st.origin.reshape(n, 3, 3), 0, -1))
+    axis = np.ascontiguousarray(np.moveaxis(st.axis.reshape(n, 3, 3), 0, -1))
+    com = np.ascontiguousarray(np.moveaxis(st.com.reshape(n, 3, 3), 0, -1))
+    tool = np.ascontiguousarray(st.tool.reshape(n, 3).T)
+    w = np.zeros((3, n))
+    wd = np.zeros((3, n))
+    acc = np.zeros((3, n))
+    acc[2] = robot.gravity if with_gravity else 0.0  # base accelerates up: gravity
+    prev = np.zeros((3, n))
     forces, moments = [], []
     for i in range(3):
-        z, o = st.axis[..., i, :], st.origin[..., i, :]
+        z, o, r_i = axis[i], origin[i], rot[i]
         d = o - prev
-        acc = acc + cross(wd, d) + cross(w, cross(w, d))
-        wd = wd + z * qdd[..., i, None] + cross(w, z * qd[..., i, None])
-        w = w + z * qd[..., i, None]
-        r = st.com[..., i, :] - o
-        acc_c = acc + cross(wd, r) + cross(w, cross(w, r))
-        rot = st.rotation[..., i, :, :]
-        inertia_w = rot @ robot.inertia[i] @ np.swapaxes(rot, -1, -2)
+        acc = acc + _cross_rows(wd, d) + _cross_rows(w, _cross_rows(w, d))
+        wd = wd + z * qdd[i] + _cross_rows(w, z * qd[i])
+        w = w + z * qd[i]
+        r = com[i] - o
+        acc_c = acc + _cross_rows(wd, r) + _cross_rows(w, _cross_rows(w, r))
         forces.append(robot.masses[i] * acc_c)
-        moments.append(
-            np.einsum("...ab,...b->...a", inertia_w, wd)
-            + cross(w, np.einsum("...ab,...b->...a", inertia_w, w))
-        )
+
+        def inertia_times(v, r_i=r_i, inertia=robot.inertia[i]):
+            local = inertia @ np.einsum("abn,an->bn", r_i, v)  # I (R^T v), link frame
+            return np.einsum("abn,bn->an", r_i, local)  # back to the world frame
+
+        moments.append(inertia_times(wd) + _cross_rows(w, inertia_times(w)))
         prev = o
-    tau = np.empty(lead + (3,))
-    f_next = np.zeros(lead + (3,))
-    n_next = np.zeros(lead + (3,))
-    o_next = st.tool
+    tau = np.empty((3, n))
+    f_next = np.zeros((3, n))
+    n_next = np.zeros((3, n))
+    o_next = tool
     for i in reversed(range(3)):
-        o = st.origin[..., i, :]
-        n = (
+        o = origin[i]
+        moment = (
             moments[i]
-            + cross(st.com[..., i, :] - o, forces[i])
+            + _cross_rows(com[i] - o, forces[i])
             + n_next
-            + cross(o_next - o, f_next)
+            + _cross_rows(o_next - o, f_next)
         )
         f_next = forces[i] + f_next
-        n_next, o_next = n, o
-        tau[..., i] = np.einsum("...a,...a->...", st.axis[..., i, :], n)
-    return tau
+        n_next, o_next = moment, o
+        tau[i] = np.einsum("an,an->n", axis[i], moment)
+    return tau.T.reshape(lead + (3,))
 
 
 def inverse_dynamics(robot: RobotModel, q, qd, qdd) -> np.ndarray:
