@@ -29,6 +29,11 @@ def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def _centripetal(w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """w x (w x v) = w (w . v) - v |w|^2, shape (3, n), for component-major stacks."""
+    return w * np.einsum("an,an->n", w, v) - v * np.einsum("an,an->n", w, w)
+
+
 def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
     """Newton-Euler inverse dynamics, world frame, shape (..., 3), [N m].
 
@@ -47,20 +52,22 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
     axis = np.ascontiguousarray(np.moveaxis(st.axis.reshape(n, 3, 3), 0, -1))
     com = np.ascontiguousarray(np.moveaxis(st.com.reshape(n, 3, 3), 0, -1))
     tool = np.ascontiguousarray(st.tool.reshape(n, 3).T)
-    w = np.zeros((3, n))
-    wd = np.zeros((3, n))
     acc = np.zeros((3, n))
     acc[2] = robot.gravity if with_gravity else 0.0  # base accelerates up: gravity
     prev = np.zeros((3, n))
+    w = wd = None  # the base is at rest
     forces, moments = [], []
     for i in range(3):
         z, o, r_i = axis[i], origin[i], rot[i]
         d = o - prev
-        acc = acc + _cross_rows(wd, d) + _cross_rows(w, _cross_rows(w, d))
-        wd = wd + z * qdd[i] + _cross_rows(w, z * qd[i])
-        w = w + z * qd[i]
+        if w is None:  # its parent at rest: no rotation terms
+            wd, w = z * qdd[i], z * qd[i]
+        else:
+            acc = acc + _cross_rows(wd, d) + _centripetal(w, d)
+            wd = wd + z * qdd[i] + _cross_rows(w, z * qd[i])
+            w = w + z * qd[i]
         r = com[i] - o
-        acc_c = acc + _cross_rows(wd, r) + _cross_rows(w, _cross_rows(w, r))
+        acc_c = acc + _cross_rows(wd, r) + _centripetal(w, r)
         forces.append(robot.masses[i] * acc_c)
 
         def inertia_times(v, r_i=r_i, inertia=robot.inertia[i]):
@@ -70,18 +77,16 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
         moments.append(inertia_times(wd) + _cross_rows(w, inertia_times(w)))
         prev = o
     tau = np.empty((3, n))
-    f_next = np.zeros((3, n))
-    n_next = np.zeros((3, n))
+    f_next = n_next = None  # nothing beyond the last link
     o_next = tool
     for i in reversed(range(3)):
         o = origin[i]
-        moment = (
-            moments[i]
-            + _cross_rows(com[i] - o, forces[i])
-            + n_next
-            + _cross_rows(o_next - o, f_next)
-        )
-        f_next = forces[i] + f_next
+        moment = moments[i] + _cross_rows(com[i] - o, forces[i])
+        if f_next is not None:
+            moment = moment + n_next + _cross_rows(o_next - o, f_next)
+            f_next = forces[i] + f_next
+        else:
+            f_next = forces[i]
         n_next, o_next = moment, o
         tau[i] = np.einsum("an,an->n", axis[i], moment)
     return tau.T.reshape(lead + (3,))
