@@ -278,13 +278,12 @@ def _refine_torque_peaks(traj, robot, t, tau, limit):
     for _ in range(REFINE_ROUNDS):
         grid = lo[:, None] + (hi - lo)[:, None] * frac[None, :]  # (peaks, points)
         qq, vv, aa, _ = traj.evaluate(grid.ravel())
-        val = np.abs(inverse_dynamics(robot, qq, vv, aa)).reshape(ks.size, REFINE_POINTS, 3)
-        best = np.argmax(val[rows, :, js], axis=1)
+        signed = inverse_dynamics(robot, qq, vv, aa).reshape(ks.size, REFINE_POINTS, 3)
+        best = np.argmax(np.abs(signed[rows, :, js]), axis=1)
         lo = grid[rows, np.maximum(best - 1, 0)]
         hi = grid[rows, np.minimum(best + 1, REFINE_POINTS - 1)]
     found = grid[rows, best]
-    qq, vv, aa, _ = traj.evaluate(found)
-    extra = inverse_dynamics(robot, qq, vv, aa)
+    extra = signed[rows, best]  # the last round's torques there, all joints
     t_all = np.concatenate([t, found])
     order = np.argsort(t_all, kind="stable")
     return t_all[order], np.concatenate([tau, extra])[order]

@@ -62,18 +62,22 @@ class Profile:
         a breakpoint the segment that starts there is used (the jerk is right-continuous).
         """
         raw = np.atleast_1d(np.asarray(t, dtype=float))
-        t = np.clip(raw, 0.0, self.duration)
+        duration = self.duration
+        # np.minimum / np.maximum: np.clip's Python wrapper costs more than the work here
+        t = np.minimum(np.maximum(raw, 0.0), duration)
         if self.jerk.shape[0] == 0:
             rest = np.broadcast_to(self.q[0], (t.size, 3)).copy()
             zero = np.zeros((t.size, 3))
             return rest, zero, zero.copy(), zero.copy()
-        k = np.clip(np.searchsorted(self.knots, t, side="right") - 1, 0, self.jerk.shape[0] - 1)
+        k = np.searchsorted(self.knots, t, side="right") - 1
+        k = np.minimum(np.maximum(k, 0), self.jerk.shape[0] - 1)
         tau = (t - self.knots[k])[:, None]
-        j = self.jerk[k]
-        a = self.qdd[k] + j * tau
-        v = self.qd[k] + (self.qdd[k] + 0.5 * j * tau) * tau
-        p = self.q[k] + (self.qd[k] + (0.5 * self.qdd[k] + j * tau / 6.0) * tau) * tau
-        out = ((raw < 0) | (raw > self.duration))[:, None]
+        j, qdd = self.jerk[k], self.qdd[k]
+        qd = self.qd[k]
+        a = qdd + j * tau
+        v = qd + (qdd + 0.5 * j * tau) * tau
+        p = self.q[k] + (qd + (0.5 * qdd + j * tau / 6.0) * tau) * tau
+        out = ((raw < 0) | (raw > duration))[:, None]
         if out.any():  # at rest: the stored start or end state, no jerk
             end = (raw > self.duration)[:, None]
             p = np.where(out, np.where(end, self.q[-1], self.q[0]), p)
@@ -83,10 +87,12 @@ class Profile:
 
     def evaluate_left(self, t) -> State:
         """Like `evaluate`, but on a breakpoint the segment that ends there (left limits)."""
-        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        t = np.minimum(np.maximum(np.atleast_1d(np.asarray(t, dtype=float)), 0.0),
+                       self.duration)
         if self.jerk.shape[0] == 0:
             return self.evaluate(t)
-        k = np.clip(np.searchsorted(self.knots, t, side="left") - 1, 0, self.jerk.shape[0] - 1)
+        k = np.searchsorted(self.knots, t, side="left") - 1
+        k = np.minimum(np.maximum(k, 0), self.jerk.shape[0] - 1)
         tau = (t - self.knots[k])[:, None]
         j = self.jerk[k]
         a = self.qdd[k] + j * tau
