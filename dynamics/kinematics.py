@@ -89,6 +89,43 @@ def chain(robot: RobotModel, q) -> ChainState:
     )
 
 
+def chain_rows(robot: RobotModel, q) -> ChainState:
+    """`chain`'s walk, component-major: the stack's index last, each array contiguous, for
+    stacks operated on row by row (Newton-Euler). Equal to `chain` to rounding (tests).
+
+    q : shape (..., 3), [rad], n poses in all -> rotation (3, 3, 3, n), origin, axis,
+    com (3, 3, n) (link or joint, xyz, pose), tool (3, n)
+    """
+    q = _as_poses(q)
+    q_rows = q.reshape(-1, 3).T
+    n = q_rows.shape[1]
+    rot = None  # the base frame
+    pos = np.zeros((3, n))
+    rotations, origins, axes, coms = [], [], [], []
+    for i in range(3):
+        ax = robot.joint_axes[i]
+        if rot is None:
+            pos = pos + robot.joint_offsets[i][:, None]
+            axes.append(np.broadcast_to(ax[:, None], (3, n)))
+        else:
+            pos = pos + np.einsum("abn,b->an", rot, robot.joint_offsets[i])
+            axes.append(np.einsum("abn,b->an", rot, ax))
+        k = np.array([[0.0, -ax[2], ax[1]], [ax[2], 0.0, -ax[0]], [-ax[1], ax[0], 0.0]])
+        turn = (np.eye(3)[:, :, None] + np.sin(q_rows[i]) * k[:, :, None]
+                + (1.0 - np.cos(q_rows[i])) * (k @ k)[:, :, None])  # Rodrigues, (3, 3, n)
+        rot = turn if rot is None else np.einsum("abn,bcn->acn", rot, turn)
+        origins.append(pos)
+        rotations.append(rot)
+        coms.append(pos + np.einsum("abn,b->an", rot, robot.com[i]))
+    return ChainState(
+        rotation=np.stack(rotations),
+        origin=np.stack(origins),
+        axis=np.stack(axes),
+        com=np.stack(coms),
+        tool=pos + np.einsum("abn,b->an", rot, robot.tool_offset),
+    )
+
+
 def fk(robot: RobotModel, q) -> np.ndarray:
     """Tool-point position, shape (..., 3), [m], for q, shape (..., 3), [rad] (Eq. 4)."""
     return chain(robot, q).tool

@@ -1,7 +1,8 @@
 """Rigid-link dynamics M(q) qdd + H(q, qd) + G(q) = tau (the paper's Eq. 1, 9, 10).
 
 Two independent derivations from the same kinematic description (`dynamics.kinematics.chain`):
-- numpy, batched: the recursive Newton-Euler algorithm in the base frame;
+- numpy, batched: the recursive Newton-Euler algorithm in the base frame (over the chain's
+  component-major walk, `chain_rows`);
 - CasADi, symbolic: the Lagrangian, differentiated automatically (for the OCP).
 Tests hold both to Pinocchio.
 """
@@ -16,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from dynamics.compiled_code import load_function
-from dynamics.kinematics import _as_poses, chain
+from dynamics.kinematics import _as_poses, chain_rows
 from dynamics.robot import RobotModel
 
 
@@ -46,12 +47,8 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
     n = int(np.prod(lead, dtype=np.int64))
     qd = np.broadcast_to(_as_poses(qd, "qd"), q.shape).reshape(n, 3).T
     qdd = np.broadcast_to(_as_poses(qdd, "qdd"), q.shape).reshape(n, 3).T
-    st = chain(robot, q)
-    rot = np.ascontiguousarray(np.moveaxis(st.rotation.reshape(n, 3, 3, 3), 0, -1))
-    origin = np.ascontiguousarray(np.moveaxis(st.origin.reshape(n, 3, 3), 0, -1))
-    axis = np.ascontiguousarray(np.moveaxis(st.axis.reshape(n, 3, 3), 0, -1))
-    com = np.ascontiguousarray(np.moveaxis(st.com.reshape(n, 3, 3), 0, -1))
-    tool = np.ascontiguousarray(st.tool.reshape(n, 3).T)
+    st = chain_rows(robot, q)
+    rot, origin, axis, com, tool = st.rotation, st.origin, st.axis, st.com, st.tool
     acc = np.zeros((3, n))
     acc[2] = robot.gravity if with_gravity else 0.0  # base accelerates up: gravity
     prev = np.zeros((3, n))

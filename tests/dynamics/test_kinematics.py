@@ -87,3 +87,16 @@ def test_jacobian_and_its_derivative_against_finite_differences():
         np.testing.assert_allclose(jac[:, :, j], fd, atol=1e-9)
     fd_dot = (jacobian(ROBOT, q + h * qd) - jacobian(ROBOT, q - h * qd)) / (2 * h)
     np.testing.assert_allclose(jacobian_dot(ROBOT, q, qd), fd_dot, atol=1e-8)
+
+
+def test_component_major_chain_is_the_chain():
+    from dynamics.kinematics import chain, chain_rows
+
+    robot = paper_robot()
+    q = np.random.default_rng(3).uniform(-np.pi, np.pi, (4, 5, 3))
+    st, rows = chain(robot, q), chain_rows(robot, q)
+    for name in ("rotation", "origin", "axis", "com", "tool"):
+        lead_first = np.moveaxis(getattr(rows, name), -1, 0).reshape(getattr(st, name).shape)
+        np.testing.assert_allclose(lead_first, getattr(st, name), rtol=0, atol=1e-15)
+    one = chain_rows(robot, q[1, 2])
+    np.testing.assert_allclose(one.tool[:, 0], fk(robot, q[1, 2]), rtol=0, atol=1e-15)

@@ -68,3 +68,18 @@ def test_mdot_minus_2c_is_skew_symmetric():
         np.testing.assert_allclose(cn @ QD[i], coriolis(ROBOT, Q[i], QD[i]), atol=1e-10)
         s = mdn - 2 * cn
         np.testing.assert_allclose(s, -s.T, atol=1e-10)
+
+
+def test_newton_euler_keeps_the_stack_shape_pose_by_pose():
+    q, qd, qdd = (a.reshape(5, 10, 3) for a in (Q, QD, QDD))
+    tau = inverse_dynamics(ROBOT, q, qd, qdd)
+    assert tau.shape == (5, 10, 3)
+    for i in (0, 17, 49):
+        one = inverse_dynamics(ROBOT, Q[i], QD[i], QDD[i])
+        assert one.shape == (3,)
+        np.testing.assert_allclose(tau.reshape(N, 3)[i], one, rtol=0, atol=1e-12)
+    # rates broadcast against the poses; an empty stack stays empty
+    np.testing.assert_allclose(inverse_dynamics(ROBOT, Q, np.zeros(3), np.zeros(3)),
+                               gravity(ROBOT, Q), rtol=0, atol=1e-12)
+    assert inverse_dynamics(ROBOT, Q[:0], QD[:0], QDD[:0]).shape == (0, 3)
+    assert mass_matrix(ROBOT, q).shape == (5, 10, 3, 3)
