@@ -50,14 +50,20 @@ def pose_modes(robot: RobotModel, q, stiffness=None) -> TargetModes:
     return TargetModes(modes.omega, modes.shapes, mass, jac)
 
 
-def _segment_integral(lam, h, u0, u1):
-    """int_0^h e^{-lam r} (u0 + (u1 - u0) r / h) dr, elementwise (complex lam)."""
+def _segment_moments(lam, h):
+    """(int_0^h e^{-lam r} dr, int_0^h e^{-lam r} r dr), elementwise (complex lam)."""
     lh = lam * h
     small = np.abs(lh) < 1e-4
     safe = np.where(small, 1.0, lam)
     e = np.exp(-lh)
     i0 = np.where(small, h * (1 - lh / 2 + lh**2 / 6), (1 - e) / safe)
     i1 = np.where(small, h**2 * (0.5 - lh / 3 + lh**2 / 8), (1 - e * (1 + lh)) / safe**2)
+    return i0, i1
+
+
+def _segment_integral(moments, h, u0, u1):
+    """int_0^h e^{-lam r} (u0 + (u1 - u0) r / h) dr, elementwise, from `_segment_moments`."""
+    i0, i1 = moments
     return u0 * i0 + (u1 - u0) / h * i1
 
 
@@ -98,8 +104,9 @@ def piece_transitions(modes: TargetModes, zeta: float, h) -> PieceTransitions:
     # forced response from zero: z' = lam z + u, u = -P qdd (linear), eta = Im z / wd,
     # eta' = Im(lam z) / wd; per unit qdd_k (weight 1 - r/h) and qdd_{k+1} (weight r/h)
     e_lh = np.exp(lam * h)
-    w0 = e_lh * _segment_integral(lam, h, 1.0, 0.0)  # (m, 3) complex
-    w1 = e_lh * _segment_integral(lam, h, 0.0, 1.0)
+    moments = _segment_moments(lam, h)  # shared by both weights
+    w0 = e_lh * _segment_integral(moments, h, 1.0, 0.0)  # (m, 3) complex
+    w1 = e_lh * _segment_integral(moments, h, 0.0, 1.0)
     b = np.empty((m, 6, 3))
     c = np.empty((m, 6, 3))
     for w, out in ((w0, b), (w1, c)):

@@ -62,7 +62,9 @@ def move_models(request: MoveRequest, tm: TargetModes) -> MoveModels:
 def path_modes_over(robot, q, stiffnesses) -> list[TargetModes]:
     """Modes at poses q (n, 3) [rad] under each stiffness (K, 3): K TargetModes of n poses."""
     base = pose_modes(robot, q)
-    return [with_stiffness(base, k) for k in stiffnesses]
+    # the robot's own stiffness (the nominal model) gives base's very modes: not solved again
+    return [base if np.array_equal(k, robot.stiffness) else with_stiffness(base, k)
+            for k in stiffnesses]
 
 
 def arrival_states(models: MoveModels, robot, profile) -> np.ndarray:
