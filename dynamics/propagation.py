@@ -151,12 +151,23 @@ def propagate(transitions: PieceTransitions, qdd, x0) -> tuple[np.ndarray, np.nd
     out[0] = x0
     a = transitions.a
     x = np.asarray(x0, dtype=float)
-    total = np.eye(6)
     for k in range(a.shape[0]):
         x = a[k] @ x + forced[k]
-        total = a[k] @ total
         out[k + 1] = x
-    return out, total
+    return out, ordered_product(a)
+
+
+def ordered_product(a: np.ndarray) -> np.ndarray:
+    """a[m-1] @ ... @ a[1] @ a[0] for a (m, 6, 6) (the identity for m = 0): neighbours
+    multiplied pairwise, all pairs in one batched product, log2(m) rounds instead of m."""
+    p = a[::-1]
+    if p.shape[0] == 0:
+        return np.eye(a.shape[-1])
+    while p.shape[0] > 1:
+        pairs = p[: p.shape[0] // 2 * 2]
+        merged = pairs[0::2] @ pairs[1::2]
+        p = np.concatenate([merged, p[pairs.shape[0] :]]) if p.shape[0] % 2 else merged
+    return p[0]
 
 
 @dataclass(frozen=True)

@@ -135,3 +135,15 @@ def test_mapped_mass_and_jacobian_equal_the_numpy_ones():
     mass, jac = mass_and_jacobian(ROBOT, q)
     np.testing.assert_allclose(mass, mass_matrix(ROBOT, q), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(jac, np_jacobian(ROBOT, q), rtol=1e-12, atol=1e-12)
+
+
+def test_ordered_product_is_the_sequential_product():
+    from dynamics.propagation import ordered_product
+
+    rng = np.random.default_rng(11)
+    for m in (0, 1, 2, 3, 7, 16, 49):
+        a = np.eye(6) + 0.4 * rng.normal(size=(m, 6, 6))
+        ref = np.eye(6)
+        for k in range(m):
+            ref = a[k] @ ref
+        np.testing.assert_allclose(ordered_product(a), ref, rtol=1e-13, atol=1e-13 * abs(ref).max())
