@@ -11,14 +11,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from weakref import WeakKeyDictionary
 
 import casadi as ca
 import numpy as np
 
 from dynamics.compiled_code import load_function
 from dynamics.kinematics import _as_poses, chain_rows
-from dynamics.robot import RobotModel
+from dynamics.robot import RobotModel, model_key
 
 
 def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -146,20 +145,13 @@ def casadi_dynamics(robot: RobotModel) -> CasadiDynamics:
     return _casadi_cached(_RobotKey(robot))
 
 
-_KEYS: WeakKeyDictionary = WeakKeyDictionary()  # robot -> repr(to_dict()), per instance
-
-
 class _RobotKey:
-    """Hashable wrapper so the symbolic derivation runs once per distinct robot. The key is
-    made once per RobotModel instance (its arrays are read-only): building it was ~1 % of a
-    leg, 8 calls a leg."""
+    """Hashable wrapper so the symbolic derivation runs once per distinct robot
+    (`dynamics.robot.model_key`)."""
 
     def __init__(self, robot: RobotModel):
         self.robot = robot
-        key = _KEYS.get(robot)
-        if key is None:
-            key = _KEYS[robot] = repr(robot.to_dict())
-        self._key = key
+        self._key = model_key(robot)
 
     def __hash__(self):
         return hash(self._key)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from weakref import WeakKeyDictionary
 
 import numpy as np
 
@@ -192,6 +193,22 @@ class RobotModel:
         keys = ("masses", "lengths", "com", "inertia", "stiffness", "gravity")
         a, b = self.to_dict(), other.to_dict()
         return all(np.allclose(a[k], b[k], rtol=1e-12, atol=0) for k in keys)
+
+
+_KEYS: WeakKeyDictionary = WeakKeyDictionary()  # RobotModel -> {fields: key}, per instance
+
+
+def model_key(robot: RobotModel, fields: tuple[str, ...] | None = None) -> str:
+    """`repr` of robot.to_dict(), or of its `fields` only: a cache key for what is derived
+    from those numbers. Made once per RobotModel instance and field set (a RobotModel is
+    hashed by identity and its arrays are read-only, so a key cannot go stale): building it
+    at every call was ~1 % of a leg."""
+    per = _KEYS.setdefault(robot, {})
+    key = per.get(fields)
+    if key is None:
+        d = robot.to_dict()
+        key = per[fields] = repr(d if fields is None else {k: d[k] for k in fields})
+    return key
 
 
 def default_limits() -> Limits:

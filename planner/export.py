@@ -176,11 +176,11 @@ class _Columns:
     def _text(self, k: int, piece: Trajectory, keep) -> bytes:
         values = np.asarray(self.getters[k](piece))
         values = values if keep is None else values[keep]
-        out = []
-        for sl in _chunks(len(values)):
-            out.append(("," if self.started[k] else "") + _dumps(values[sl].tolist())[1:-1])
-            self.started[k] = True
-        return "".join(out).encode()
+        if not len(values):
+            return b""
+        text = _json_text(values, first=not self.started[k])
+        self.started[k] = True
+        return text.encode()
 
     def add(self, piece: Trajectory, keep=None) -> None:
         """The first pass's piece: every column's text kept (with `spool`). A temporary file

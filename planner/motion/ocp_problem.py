@@ -11,13 +11,12 @@ import logging
 import math
 from dataclasses import replace
 from typing import TYPE_CHECKING
-from weakref import WeakKeyDictionary
 
 import numpy as np
 
 from dynamics.errors import InfeasibleMotionError, LimitViolation
 from dynamics.rigid_body import casadi_dynamics, mapped_torque_gravity
-from dynamics.robot import RobotModel
+from dynamics.robot import RobotModel, model_key
 from planner.motion import ocp_model, ocp_modes
 from planner.motion.band_models import (
     arrival_states,
@@ -77,18 +76,9 @@ def _jerk_metric_inverse(n: int) -> np.ndarray:
     return _METRICS[n]
 
 
-_KEYS: WeakKeyDictionary = WeakKeyDictionary()  # robot -> its `_dynamics_key`
-
-
 def _dynamics_key(robot: RobotModel) -> str:
-    """The rigid-body numbers the NLPs depend on, as a cache key (made once per RobotModel
-    instance: its arrays are read-only)."""
-    key = _KEYS.get(robot)
-    if key is None:
-        d = robot.to_dict()
-        key = _KEYS[robot] = repr({k: d[k] for k in ("masses", "lengths", "com", "inertia",
-                                                      "gravity")})
-    return key
+    """The rigid-body numbers the NLPs depend on, as a cache key."""
+    return model_key(robot, ("masses", "lengths", "com", "inertia", "gravity"))
 
 
 TORQUE_MODES = ("none", "linear", "exact")
