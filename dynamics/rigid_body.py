@@ -34,6 +34,13 @@ def _centripetal(w: np.ndarray, v: np.ndarray) -> np.ndarray:
     return w * np.einsum("an,an->n", w, v) - v * np.einsum("an,an->n", w, w)
 
 
+def _inertia_times(rot: np.ndarray, inertia: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """A link's world-frame inertia times v, R (I (R^T v)), shape (3, n): rot (3, 3, n) the
+    link's frame, inertia (3, 3) [kg m^2] in it, v (3, n)."""
+    local = inertia @ np.einsum("abn,an->bn", rot, v)  # link frame
+    return np.einsum("abn,bn->an", rot, local)
+
+
 def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
     """Newton-Euler inverse dynamics, world frame, shape (..., 3), [N m].
 
@@ -65,12 +72,9 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
         r = com[i] - o
         acc_c = acc + _cross_rows(wd, r) + _centripetal(w, r)
         forces.append(robot.masses[i] * acc_c)
-
-        def inertia_times(v, r_i=r_i, inertia=robot.inertia[i]):
-            local = inertia @ np.einsum("abn,an->bn", r_i, v)  # I (R^T v), link frame
-            return np.einsum("abn,bn->an", r_i, local)  # back to the world frame
-
-        moments.append(inertia_times(wd) + _cross_rows(w, inertia_times(w)))
+        inertia = robot.inertia[i]
+        moments.append(_inertia_times(r_i, inertia, wd)
+                       + _cross_rows(w, _inertia_times(r_i, inertia, w)))
         prev = o
     tau = np.empty((3, n))
     f_next = n_next = None  # nothing beyond the last link

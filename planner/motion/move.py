@@ -79,7 +79,7 @@ class Profile:
         p = self.q[k] + (qd + (0.5 * qdd + j * tau / 6.0) * tau) * tau
         out = ((raw < 0) | (raw > duration))[:, None]
         if out.any():  # at rest: the stored start or end state, no jerk
-            end = (raw > self.duration)[:, None]
+            end = (raw > duration)[:, None]
             p = np.where(out, np.where(end, self.q[-1], self.q[0]), p)
             v = np.where(out, np.where(end, self.qd[-1], self.qd[0]), v)
             a = np.where(out, np.where(end, self.qdd[-1], self.qdd[0]), a)
