@@ -9,12 +9,14 @@ from __future__ import annotations
 import json
 import sqlite3
 import zlib
+from dataclasses import replace
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
 import pytest
 
 from app.store import Store, decode_trajectory, encode_trajectory, sqlite_file
+from dynamics.errors import InvalidParameterError
 from dynamics.impact import Gun
 from dynamics.robot import paper_robot
 from planner.motion.move import residual_of
@@ -55,6 +57,25 @@ def test_stored_trajectory_samples_exactly_like_the_planned_one(plan_trajectory,
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert list(a.phase) == list(b.phase) and list(a.hole) == list(b.hole)
     np.testing.assert_array_equal(back.breakpoints, plan_trajectory.breakpoints)
+
+
+def test_the_stored_blob_is_strict_json_and_a_non_finite_number_is_refused(plan_trajectory):
+    """orjson writes NaN as null, which would read back as something else: the store refuses a
+    trajectory with a non-finite number, typed, and what it writes is strict JSON."""
+    blob = encode_trajectory(plan_trajectory, ROBOT.limits)
+    json.loads(zlib.decompress(blob), parse_constant=lambda c: pytest.fail(f"wrote {c}"))
+    seg = plan_trajectory.segments[0]
+    jerk = seg.move.profile.jerk.copy()
+    jerk[1, 2] = np.nan
+    bad_move = replace(seg.move, profile=replace(seg.move.profile, jerk=jerk))
+    bad = replace(plan_trajectory, segments=(replace(seg, move=bad_move),
+                                             *plan_trajectory.segments[1:]))
+    with pytest.raises(InvalidParameterError, match="non-finite") as info:
+        encode_trajectory(bad, ROBOT.limits)
+    assert info.value.details == [{"field": "trajectory", "shape": list(jerk.shape)}]
+    late = replace(plan_trajectory.segments[1], settle_s=float("inf"))
+    with pytest.raises(InvalidParameterError, match="non-finite"):
+        encode_trajectory(replace(plan_trajectory, segments=(seg, late)), ROBOT.limits)
 
 
 def test_stored_moves_keep_their_arrival_and_old_blobs_integrate_it_again(plan_trajectory,
