@@ -4,8 +4,11 @@
 One server and one browser for the module, the tests in order: load the page, plan the
 curved example (a background plan: 202, then progress), count what the panel draws against
 the plan, hover a hole, move the arm's time slider, click a hole, download a trajectory,
-upload bad patterns. Screenshots of the views go to test-artefacts/browser/. Every test fails
-on any error in the browser console.
+upload bad patterns. What a test needs from the ones before it (the page loaded, the curved
+example planned) is a module fixture: pytest-xdist's work stealing may hand any later part of
+the module to another worker, whose own server and browser then get it from the fixture.
+Screenshots of the views go to test-artefacts/browser/. Every test fails on any error in the
+browser console.
 """
 
 from __future__ import annotations
@@ -76,11 +79,31 @@ def select(driver, element_id: str, value: str) -> None:
     Select(driver.find_element("id", element_id)).select_by_value(value)
 
 
-def test_page_loads(driver, server):
+@pytest.fixture(scope="module")
+def page(driver, server) -> float:
+    """The page loaded and ready -> the wall time it took [s]."""
     t0 = time.monotonic()
     driver.get(server.url + "/")
     browser.wait_for(driver, "document.body.dataset.ready", 30)
-    wall = time.monotonic() - t0
+    return time.monotonic() - t0
+
+
+@pytest.fixture(scope="module")
+def curved_plan(driver, page) -> dict:
+    """The curved example planned from the page and drawn: {id, info (the pattern's line
+    before planning), seen (the progress the page saw)}."""
+    select(driver, "example", "curved_panel")
+    browser.wait_for(driver, "!document.getElementById('plan-button').disabled", 30)
+    info = driver.find_element("id", "pattern-info").text
+    select(driver, "timing", "ruckig")  # the quickest backend: this tests the page, not the OCP
+    driver.find_element("id", "plan-button").click()
+    plan_id = browser.wait_for(driver, "document.body.dataset.viewsDrawn", 120)
+    return {"id": plan_id, "info": info,
+            "seen": driver.execute_script("return window.rivetplan.progressSeen")}
+
+
+def test_page_loads(driver, page):
+    wall = page
     nav = driver.execute_script(
         "const n = performance.getEntriesByType('navigation')[0];"
         "return [n.domContentLoadedEventEnd, n.loadEventEnd, window.rivetplan.timings.ready];")
@@ -95,14 +118,9 @@ def test_page_loads(driver, server):
     assert browser.traces(driver, "map-plot")[0]["n"] == 36  # the shipped 10-degree map's theta2
 
 
-def test_plan_the_curved_example(driver, api):
-    select(driver, "example", "curved_panel")
-    browser.wait_for(driver, "!document.getElementById('plan-button').disabled", 30)
-    assert "271 holes" in driver.find_element("id", "pattern-info").text
-    select(driver, "timing", "ruckig")  # the quickest backend: this tests the page, not the OCP
-    driver.find_element("id", "plan-button").click()
-    plan_id = browser.wait_for(driver, "document.body.dataset.viewsDrawn", 120)
-    seen = driver.execute_script("return window.rivetplan.progressSeen")
+def test_plan_the_curved_example(driver, api, curved_plan):
+    assert "271 holes" in curved_plan["info"]
+    plan_id, seen = curved_plan["id"], curved_plan["seen"]
     assert seen[0][0] == "running" and seen[-1] == ["done", 1.0]  # a 202, then progress
     values = [p for _, p in seen]
     assert values == sorted(values)
@@ -156,7 +174,7 @@ def first_hole_trace(driver) -> tuple[int, dict]:
     raise AssertionError("no planned holes drawn")
 
 
-def test_hover_shows_the_hole(driver):
+def test_hover_shows_the_hole(curved_plan, driver):
     from selenium.webdriver.common.action_chains import ActionChains
 
     i, t = first_hole_trace(driver)
@@ -184,7 +202,7 @@ def test_hover_shows_the_hole(driver):
     browser.screenshot(driver, "panel-plot", "curved-hover")
 
 
-def test_time_slider_moves_the_arm(driver, api):
+def test_time_slider_moves_the_arm(curved_plan, driver, api):
     from selenium.webdriver.common.keys import Keys
 
     def arm():
@@ -205,7 +223,7 @@ def test_time_slider_moves_the_arm(driver, api):
     browser.screenshot(driver, "arm-plot", "curved-arm-end")
 
 
-def test_clicking_a_hole_jumps_the_plots_to_its_dwell(driver):
+def test_clicking_a_hole_jumps_the_plots_to_its_dwell(curved_plan, driver):
     from selenium.webdriver.common.action_chains import ActionChains
 
     i, t = first_hole_trace(driver)
@@ -226,7 +244,7 @@ def test_clicking_a_hole_jumps_the_plots_to_its_dwell(driver):
     browser.screenshot(driver, "plot-tau_total", "curved-dwell-torque")
 
 
-def test_download_returns_the_file(driver, downloads):
+def test_download_returns_the_file(curved_plan, driver, downloads):
     select(driver, "dl-format", "csv")
     rate = driver.find_element("id", "dl-rate")
     rate.clear()
@@ -251,7 +269,7 @@ def upload(driver, path: Path) -> str:
 
 
 @pytest.mark.expected_http_errors(422)
-def test_a_bad_pattern_shows_its_error_next_to_the_field(driver, tmp_path):
+def test_a_bad_pattern_shows_its_error_next_to_the_field(page, driver, tmp_path):
     bad = json.loads((Path(__file__).resolve().parents[2] / "examples" /
                       "flat_panel.json").read_text())
     bad["holes"][3]["normal"] = [0.0, 0.0, 2.0]  # not a unit vector
@@ -278,7 +296,7 @@ def test_a_bad_pattern_shows_its_error_next_to_the_field(driver, tmp_path):
 
 
 @pytest.mark.expected_http_errors(422)
-def test_a_bad_gun_shows_its_error_next_to_the_gun_field(driver):
+def test_a_bad_gun_shows_its_error_next_to_the_gun_field(page, driver):
     select(driver, "example", "flat_panel")
     browser.wait_for(driver, "!document.getElementById('plan-button').disabled", 30)
     blows = driver.find_element("id", "gun-blows")
@@ -291,7 +309,7 @@ def test_a_bad_gun_shows_its_error_next_to_the_gun_field(driver):
     assert "invalid" in blows.get_attribute("class")
 
 
-def test_a_stored_plan_reopens(driver, api):
+def test_a_stored_plan_reopens(curved_plan, driver, api):
     from selenium.common.exceptions import StaleElementReferenceException
 
     curved = driver.execute_script("return window.rivetplan.plan.id")
