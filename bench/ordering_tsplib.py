@@ -5,7 +5,13 @@ Every *.tsp in the data directory (``shared/data/tsplib`` beside the repository,
 tour within 1 s (<= 1000 nodes) or 2 s (larger), and compared with the proven optimum of
 ``solutions.txt``; a nearest-neighbour tour (fast-tsp's) is shown beside it.
 
+With ``--plan-budgets 1e-3,5e-4``, each instance of <= 1000 nodes is instead solved as a plan
+orders its holes (one fast-tsp run, a budget of that many seconds per node within
+`planner.ordering.PLAN_BUDGET_RANGE_S`), ``--repeats`` times per budget: the median and worst
+gap per budget show what a plan's budget buys.
+
 Usage: ``python bench/ordering_tsplib.py [--restarts K] [--full-budget] [NAME ...]``
+       ``python bench/ordering_tsplib.py --plan-budgets 1e-3,5e-4 [--repeats 5] [NAME ...]``
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ from pathlib import Path
 import fast_tsp
 import numpy as np
 
-from planner.ordering import solve_order
+from planner.ordering import PLAN_BUDGET_RANGE_S, solve_order
 
 ACCEPT = ((1000, 1.0, 0.1), (10**9, 2.0, 1.0))  # (max nodes, budget [s], max gap [%])
 
@@ -70,6 +76,28 @@ def read_solutions(path: Path) -> dict[str, int]:
     return out
 
 
+def plan_budgets(files, optima, per_hole: list[float], repeats: int) -> None:
+    """Median / worst gap [%] over `repeats` plan-like runs per budget per node."""
+    print(f"plan-like runs (1 restart), {repeats} per budget; gap % median / worst")
+    print(f"{'instance':<9}{'n':>6}" + "".join(f"{f'{b:g} s/node':>22}" for b in per_hole))
+    worst = dict.fromkeys(per_hole, 0.0)
+    for path in files:
+        d = euc_2d(read_tsp(path))
+        n = len(d)
+        if n > 1000:
+            continue
+        cells = []
+        for b in per_hole:
+            budget = float(np.clip(n * b, *PLAN_BUDGET_RANGE_S))
+            gaps = [100.0 * (tour_length(d, solve_order(d, closed=True, time_limit_s=budget)
+                                         .order) / optima[path.stem] - 1.0)
+                    for _ in range(repeats)]
+            worst[b] = max(worst[b], max(gaps))
+            cells.append(f"{np.median(gaps):7.3f} / {max(gaps):6.3f} ({budget:.2f} s)")
+        print(f"{path.stem:<9}{n:>6}" + "".join(f"{c:>22}" for c in cells), flush=True)
+    print("worst gap: " + ", ".join(f"{b:g} s/node {g:.3f} %" for b, g in worst.items()))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", help="instances (default: all)")
@@ -79,12 +107,19 @@ def main() -> None:
     parser.add_argument(
         "--full-budget", action="store_true", help="stop_when_converged=False (use all the time)"
     )
+    parser.add_argument("--plan-budgets", help="comma-separated budgets [s per node]: "
+                        "plan-like runs instead (module docstring)")
+    parser.add_argument("--repeats", type=int, default=5, help="runs per plan budget")
     args = parser.parse_args()
     root = data_dir()
     optima = read_solutions(root / "solutions.txt")
     files = sorted(root.glob("*.tsp"), key=lambda p: (len(read_tsp(p)), p.stem))
     if args.names:
         files = [p for p in files if p.stem in args.names]
+    if args.plan_budgets:
+        plan_budgets(files, optima, [float(b) for b in args.plan_budgets.split(",")],
+                     args.repeats)
+        return
     print(f"data: {root}   restarts: {args.restarts}   full budget: {args.full_budget}")
     head = f"{'instance':<9}{'n':>6}{'tour':>9}{'optimum':>9}{'gap %':>8}{'time s':>8}"
     print(f"{head}{'budget':>8}{'NN gap %':>10}  ok")

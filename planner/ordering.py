@@ -54,13 +54,26 @@ from dynamics.robot import N_DOF, Limits
 from planner.errors import InvalidParameterError, RivetplanError
 from planner.move_time import move_time, move_time_matrix
 
-__all__ = ["HoleOrder", "OrderResult", "branch_cost_matrix", "order_holes", "solve_order"]
+__all__ = ["HoleOrder", "OrderResult", "branch_cost_matrix", "order_holes", "plan_budget_s",
+           "solve_order"]
 
 log = logging.getLogger(__name__)
 
 _CHUNK_ELEMENTS = 100_000  # configuration pairs per block of the branch cost matrix
 _INT_MAX = 65535  # fast-tsp's largest distance (uint16)
 _EXACT_MAX_NODES = 20  # Held-Karp up to here
+# A plan's TSP budget per hole [s]. fast-tsp's `stop_when_converged` never ends its search
+# early here, so a plan spends all of it; half of it was 0.27 % above the optimum at worst
+# on TSPLIB's drilling instances against 0.08 % (`python bench/ordering_tsplib.py
+# --plan-budgets 1e-3,5e-4`, README): a panel's cycle is worth more than its planning time.
+PLAN_BUDGET_PER_HOLE_S = 1e-3
+PLAN_BUDGET_RANGE_S = (0.05, 2.0)
+
+
+def plan_budget_s(n_holes: int) -> float:
+    """The TSP budget a plan of `n_holes` holes gives its ordering, [s] (planner.plan, and the
+    placement advice's confirmation)."""
+    return float(np.clip(n_holes * PLAN_BUDGET_PER_HOLE_S, *PLAN_BUDGET_RANGE_S))
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ from planner.band import replay
 from planner.errors import InfeasibleMotionError, PlanTimeoutError, UnreachableError
 from planner.motion import plan_move
 from planner.motion.request import MoveOptions, MoveRequest
-from planner.ordering import order_holes
+from planner.ordering import order_holes, plan_budget_s
 from planner.request import PlanRequest
 from planner.resonance import resonance_warnings
 from planner.result import PlannedHole, PlanResult, PlanSummary, Rejection
@@ -279,8 +279,7 @@ def plan(
     progress(0.1)
 
     t0 = time.perf_counter()
-    budget = min(float(np.clip(len(usable) / 1000, 0.05, 2.0)),
-                 max(deadline - time.monotonic(), 0.05) / 4)
+    budget = min(plan_budget_s(len(usable)), max(deadline - time.monotonic(), 0.05) / 4)
     order = order_holes(
         [np.array([q for _, q in v.alternatives]) for v in usable],
         start_q,

@@ -59,7 +59,7 @@ from dynamics.robot import Limits, RobotModel
 from planner.advice.region import SearchRegion
 from planner.errors import InvalidParameterError, TooLargeError
 from planner.move_time import move_time
-from planner.ordering import order_holes
+from planner.ordering import order_holes, plan_budget_s
 from planner.pattern import HolePattern, PanelFrame
 from planner.request import SETTLE_TOLERANCE_M
 from planner.suitability import (
@@ -82,11 +82,6 @@ RULE = (
     "fewest first), then the objective J = w_mean mean_peak / suitable_max_m + w_worst "
     "worst_peak / unsuitable_above_m + w_cycle cycle_estimate_s / blow_trains_s, lower first"
 )
-
-
-def order_budget_s(n_holes: int) -> float:
-    """The TSP budget a plan of `n_holes` holes gives its ordering, [s] (planner.plan)."""
-    return float(np.clip(n_holes / 1000, 0.05, 2.0))
 
 
 @dataclass(frozen=True)
@@ -374,7 +369,7 @@ def _confirm(robot, pattern, frame, index, vmap, th, w, limits, start_q,
     moves = settle = 0.0
     if kept:
         order = order_holes([np.array([q for _, q in v.alternatives]) for v in kept], start_q,
-                            limits, time_limit_s=order_budget_s(len(kept)))
+                            limits, time_limit_s=plan_budget_s(len(kept)))
         moves = order.total_time
         seq = list(order.order)
         settle = settle_estimate(robot, order.q_visits, [kept[h].push_direction for h in seq],
@@ -447,7 +442,7 @@ def advise_placement(
     seq = np.arange(n)
     if ref_holes.size:
         order = order_holes([scr.q[ref, h, scr.alt[ref, h]] for h in ref_holes], start_q, limits,
-                            time_limit_s=order_budget_s(ref_holes.size))
+                            time_limit_s=plan_budget_s(ref_holes.size))
         first = ref_holes[list(order.order)]
         seq = np.concatenate([first, np.setdiff1d(np.arange(n), first)])
     moves = _sequence_cycle(scr.q, scr.alt, riveted, seq, start_q, limits)

@@ -19,12 +19,11 @@ from planner.advice.placement import (
     PlacementWeights,
     advise_placement,
     frame_of,
-    order_budget_s,
     settle_estimate,
 )
 from planner.advice.region import RegionError, SearchRegion
 from planner.errors import InvalidParameterError, TooLargeError
-from planner.ordering import order_holes
+from planner.ordering import order_holes, plan_budget_s
 from planner.pattern import pattern_from_dict
 from planner.plan import plan
 from planner.request import SETTLE_TOLERANCE_M, PlanOptions, PlanRequest
@@ -55,7 +54,7 @@ def _brute_objective(pattern, frame, w: PlacementWeights, th: Thresholds, vmap):
         return n_unreach, math.inf
     kept = [v for v in verdicts if v.reachable and v.cls != "unsuitable"]
     order = order_holes([np.array([q for _, q in v.alternatives]) for v in kept], ROBOT.home,
-                        ROBOT.limits, time_limit_s=order_budget_s(len(kept)))
+                        ROBOT.limits, time_limit_s=plan_budget_s(len(kept)))
     waits = settle_estimate(ROBOT, order.q_visits, [kept[h].push_direction for h in order.order],
                             order.leg_times, p.gun, SETTLE_TOLERANCE_M)
     cycle = order.total_time + len(kept) * p.gun.duration_s + waits
