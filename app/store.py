@@ -382,8 +382,10 @@ class Store:
 
 
 # -- the trajectory, as its segments ---------------------------------------------------------
-def _arr(a) -> list:
-    return _finite(np.asarray(a, dtype=float)).tolist()
+def _arr(a) -> np.ndarray:
+    """`a` as orjson writes it, a list of lists: contiguous float64 (no Python lists: a
+    500-hole plan's million small lists kept the garbage collector busy for 0.15 s)."""
+    return np.ascontiguousarray(_finite(np.asarray(a, dtype=float)))
 
 
 def _num(x) -> float:
@@ -437,7 +439,7 @@ def encode_trajectory(traj: PlanTrajectory, limits: Limits) -> bytes:
             raise TypeError(f"cannot store a trajectory segment of type {type(seg).__name__}")
     doc = {"format": TRAJECTORY_FORMAT, "robot": traj.robot.to_dict(),
            "limits": limits.to_dict(), "zeta": _num(traj.zeta), "segments": segments}
-    return zlib.compress(orjson.dumps(doc), level=1)
+    return zlib.compress(orjson.dumps(doc, option=orjson.OPT_SERIALIZE_NUMPY), level=1)
 
 
 def _robot(d: dict) -> RobotModel:
@@ -462,7 +464,11 @@ def _arrival(req: MoveRequest, profile: Profile, d: dict) -> Arrival:
 
 def decode_trajectory(data: bytes) -> PlanTrajectory:
     """The `PlanTrajectory` that `encode_trajectory` stored."""
-    doc = json.loads(zlib.decompress(data))
+    raw = zlib.decompress(data)
+    try:
+        doc = orjson.loads(raw)  # half the json module's time (a 500-hole plan: 0.16 s)
+    except orjson.JSONDecodeError:  # strict JSON only: a blob written before may hold NaN
+        doc = json.loads(raw)
     if doc.get("format") != TRAJECTORY_FORMAT:
         raise ValueError(f"unknown stored trajectory format {doc.get('format')!r}")
     robot = _robot(doc["robot"])

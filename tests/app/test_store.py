@@ -78,6 +78,16 @@ def test_the_stored_blob_is_strict_json_and_a_non_finite_number_is_refused(plan_
         encode_trajectory(replace(plan_trajectory, segments=(seg, late)), ROBOT.limits)
 
 
+def test_a_blob_the_json_module_wrote_with_a_nan_still_decodes(plan_trajectory):
+    """Blobs stored before orjson were written by the json module, which writes NaN: orjson
+    refuses that text, so decoding falls back to the json module for them."""
+    doc = json.loads(zlib.decompress(encode_trajectory(plan_trajectory, ROBOT.limits)))
+    doc["segments"][0]["solve_time_s"] = float("nan")
+    back = decode_trajectory(zlib.compress(json.dumps(doc).encode()))
+    assert np.isnan(back.segments[0].move.solve_time_s)
+    assert back.duration == plan_trajectory.duration
+
+
 def test_stored_moves_keep_their_arrival_and_old_blobs_integrate_it_again(plan_trajectory,
                                                                           monkeypatch):
     """The arrival under the model of record is stored with each move: decoding gives the
