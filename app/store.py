@@ -9,13 +9,12 @@ The trajectory is stored as its segments, not as samples: every move's piecewise
 profile (knots, q, qd, qdd, jerk) with the inputs that made it, every dwell's pose, push
 direction, gun and settling time, and each segment's target modes. `decode_trajectory` rebuilds
 the planner's `PlanTrajectory` from them, so a download at any rate is exactly what the planner
-samples at that rate, and a plan takes a few kilobytes per hole (a 100-hole OCP plan: 0.2 MB,
-against 32 MB for its channels at 1 kHz; toppra's finer profiles: 1.8 MB). The
-encoding is strict JSON (orjson writes every float in its shortest round-tripping form,
-which reads back bit for bit, at ~10x the speed of the json module; a non-finite number is
-refused rather than written as null), compressed with zlib at level 1 (a 100-hole OCP plan:
-0.40 MB in ~10 ms, against 0.36 MB in ~50 ms at level 6): no pickle, readable by any later
-version that knows the format number.
+samples at that rate, and a plan takes a few kilobytes per hole (the service bench's 100-hole
+OCP plan: 0.40 MB). The encoding is strict JSON
+(orjson writes every float in its shortest round-tripping form, which reads back bit for bit,
+at ~10x the speed of the json module; a non-finite number is refused rather than written as
+null), compressed with zlib at level 1 (that plan: 0.40 MB in ~10 ms, against 0.36 MB in ~50
+ms at level 6): no pickle, readable by any later version that knows the format number.
 """
 
 from __future__ import annotations
