@@ -10,17 +10,19 @@ profile (knots, q, qd, qdd, jerk) with the inputs that made it, every dwell's po
 direction, gun and settling time, and each segment's target modes. `decode_trajectory` rebuilds
 the planner's `PlanTrajectory` from them, so a download at any rate is exactly what the planner
 samples at that rate, and a plan takes a few kilobytes per hole (the service bench's 100-hole
-OCP plan: 0.40 MB). The encoding is strict JSON
-(orjson writes every float in its shortest round-tripping form, which reads back bit for bit,
-at ~10x the speed of the json module; a non-finite number is refused rather than written as
-null), compressed with zlib at level 1 (that plan: 0.40 MB in ~10 ms, against 0.36 MB in ~50
-ms at level 6): no pickle, readable by any later version that knows the format number.
+OCP plan: 0.40 MB). The encoding is JSON written by orjson (every float in its shortest
+round-tripping form, which reads back bit for bit, at ~10x the speed of the json module; a
+document with a non-finite number, which orjson would write as null, by the json module as
+before) and compressed with zlib at level 1: `python bench/store.py` encodes that plan in
+18 ms, against 85 ms and 0.36 MB with the json module and level 6. No pickle, readable by any
+later version that knows the format number.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import shutil
 import socket
@@ -383,19 +385,29 @@ class Store:
 # -- the trajectory, as its segments ---------------------------------------------------------
 def _arr(a) -> np.ndarray:
     """`a` as orjson writes it, a list of lists: contiguous float64 (no Python lists: a
-    500-hole plan's million small lists kept the garbage collector busy for 0.15 s)."""
-    return np.ascontiguousarray(_finite(np.asarray(a, dtype=float)))
+    500-hole plan's million small lists kept the garbage collector busy for 0.12 s)."""
+    return np.ascontiguousarray(np.asarray(a, dtype=float))
 
 
-def _num(x) -> float:
-    return float(_finite(np.asarray(x, dtype=float)))
+def _all_finite(x) -> bool:
+    """Whether every number in a document (dicts, lists, arrays, scalars) is finite."""
+    if isinstance(x, np.ndarray):
+        return bool(np.isfinite(x).all())
+    if isinstance(x, float):
+        return math.isfinite(x)
+    if isinstance(x, dict):
+        return all(_all_finite(v) for v in x.values())
+    if isinstance(x, list | tuple):
+        return all(_all_finite(v) for v in x)
+    return True
 
 
-def _finite(a: np.ndarray) -> np.ndarray:
-    if not np.isfinite(a).all():  # orjson would write null: refuse rather than lose it
-        raise InvalidParameterError("the plan's trajectory cannot be stored: a non-finite "
-                                    "number", [{"field": "trajectory", "shape": list(a.shape)}])
-    return a
+def _json_bytes(doc: dict) -> bytes:
+    """orjson's text of `doc`; the json module's where a number is not finite (orjson would
+    write null: a move option of math.inf, "no bound", must read back as inf)."""
+    if _all_finite(doc):
+        return orjson.dumps(doc, option=orjson.OPT_SERIALIZE_NUMPY)
+    return json.dumps(doc, separators=(",", ":"), default=np.ndarray.tolist).encode()
 
 
 def _target(tm: TargetModes) -> dict:
@@ -406,9 +418,9 @@ def _target(tm: TargetModes) -> dict:
 def _move(seg: MoveSegment) -> dict:
     move = seg.move
     p, req = move.profile, move.request
-    return {"kind": "move", "t0": _num(seg.t0), "target": _target(seg.target),
+    return {"kind": "move", "t0": float(seg.t0), "target": _target(seg.target),
             "backend": move.backend, "status": move.status,
-            "solve_time_s": _num(move.solve_time_s),
+            "solve_time_s": float(move.solve_time_s),
             "current_q": _arr(req.current_q), "target_q": _arr(req.target_q),
             "options": req.options.to_dict(), "knots": _arr(p.knots), "q": _arr(p.q),
             "qd": _arr(p.qd), "qdd": _arr(p.qdd), "jerk": _arr(p.jerk),
@@ -420,10 +432,10 @@ def _move(seg: MoveSegment) -> dict:
 
 
 def _dwell(seg: DwellSegment) -> dict:
-    return {"kind": "dwell", "t0": _num(seg.t0), "target": _target(seg.target),
+    return {"kind": "dwell", "t0": float(seg.t0), "target": _target(seg.target),
             "hole": int(seg.hole),
             "q": _arr(seg.q), "e": _arr(seg.e), "gun": seg.gun.to_dict(),
-            "settle_s": _num(seg.settle_s)}
+            "settle_s": float(seg.settle_s)}
 
 
 def encode_trajectory(traj: PlanTrajectory, limits: Limits) -> bytes:
@@ -437,8 +449,8 @@ def encode_trajectory(traj: PlanTrajectory, limits: Limits) -> bytes:
         else:
             raise TypeError(f"cannot store a trajectory segment of type {type(seg).__name__}")
     doc = {"format": TRAJECTORY_FORMAT, "robot": traj.robot.to_dict(),
-           "limits": limits.to_dict(), "zeta": _num(traj.zeta), "segments": segments}
-    return zlib.compress(orjson.dumps(doc, option=orjson.OPT_SERIALIZE_NUMPY), level=1)
+           "limits": limits.to_dict(), "zeta": float(traj.zeta), "segments": segments}
+    return zlib.compress(_json_bytes(doc), level=1)
 
 
 def _robot(d: dict) -> RobotModel:
@@ -466,7 +478,7 @@ def decode_trajectory(data: bytes) -> PlanTrajectory:
     raw = zlib.decompress(data)
     try:
         doc = orjson.loads(raw)  # half the json module's time (a 500-hole plan: 0.16 s)
-    except orjson.JSONDecodeError:  # strict JSON only: a blob written before may hold NaN
+    except orjson.JSONDecodeError:  # strict JSON only: the json module wrote NaN, Infinity
         doc = json.loads(raw)
     if doc.get("format") != TRAJECTORY_FORMAT:
         raise ValueError(f"unknown stored trajectory format {doc.get('format')!r}")

@@ -7,6 +7,7 @@ Every test that takes `store_url` runs twice: on a SQLite file and on a real Pos
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 import zlib
 from dataclasses import replace
@@ -16,7 +17,6 @@ import numpy as np
 import pytest
 
 from app.store import Store, decode_trajectory, encode_trajectory, sqlite_file
-from dynamics.errors import InvalidParameterError
 from dynamics.impact import Gun
 from dynamics.robot import paper_robot
 from planner.motion.move import residual_of
@@ -59,23 +59,26 @@ def test_stored_trajectory_samples_exactly_like_the_planned_one(plan_trajectory,
     np.testing.assert_array_equal(back.breakpoints, plan_trajectory.breakpoints)
 
 
-def test_the_stored_blob_is_strict_json_and_a_non_finite_number_is_refused(plan_trajectory):
-    """orjson writes NaN as null, which would read back as something else: the store refuses a
-    trajectory with a non-finite number, typed, and what it writes is strict JSON."""
+def test_the_blob_is_strict_json_and_non_finite_numbers_read_back_as_they_were(
+        plan_trajectory):
+    """orjson writes NaN and inf as null, which would read back as something else (a move
+    option of math.inf, "no bound", would not even decode): a trajectory with a non-finite
+    number is written by the json module instead and reads back the same; any other is
+    strict JSON."""
     blob = encode_trajectory(plan_trajectory, ROBOT.limits)
     json.loads(zlib.decompress(blob), parse_constant=lambda c: pytest.fail(f"wrote {c}"))
     seg = plan_trajectory.segments[0]
     jerk = seg.move.profile.jerk.copy()
     jerk[1, 2] = np.nan
-    bad_move = replace(seg.move, profile=replace(seg.move.profile, jerk=jerk))
-    bad = replace(plan_trajectory, segments=(replace(seg, move=bad_move),
-                                             *plan_trajectory.segments[1:]))
-    with pytest.raises(InvalidParameterError, match="non-finite") as info:
-        encode_trajectory(bad, ROBOT.limits)
-    assert info.value.details == [{"field": "trajectory", "shape": list(jerk.shape)}]
-    late = replace(plan_trajectory.segments[1], settle_s=float("inf"))
-    with pytest.raises(InvalidParameterError, match="non-finite"):
-        encode_trajectory(replace(plan_trajectory, segments=(seg, late)), ROBOT.limits)
+    req = replace(seg.move.request,
+                  options=replace(seg.move.request.options, residual_fraction=math.inf))
+    odd = replace(seg.move, request=req, profile=replace(seg.move.profile, jerk=jerk))
+    traj = replace(plan_trajectory, segments=(replace(seg, move=odd),
+                                              *plan_trajectory.segments[1:]))
+    back = decode_trajectory(encode_trajectory(traj, ROBOT.limits)).segments[0].move
+    assert back.request.options.residual_fraction == math.inf
+    np.testing.assert_array_equal(back.profile.jerk, jerk)  # NaN where it was
+    np.testing.assert_array_equal(back.profile.q, seg.move.profile.q)
 
 
 def test_a_blob_the_json_module_wrote_with_a_nan_still_decodes(plan_trajectory):
