@@ -29,9 +29,10 @@ def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _centripetal(w: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """w x (w x v) = w (w . v) - v |w|^2, shape (3, n), for component-major stacks."""
-    return w * np.einsum("an,an->n", w, v) - v * np.einsum("an,an->n", w, w)
+def _centripetal(w: np.ndarray, v: np.ndarray, ww: np.ndarray) -> np.ndarray:
+    """w x (w x v) = w (w . v) - v |w|^2, shape (3, n), for component-major stacks; ww (n,)
+    is |w|^2 (a link's two terms share it)."""
+    return w * np.einsum("an,an->n", w, v) - v * ww
 
 
 def _inertia_times(rot: np.ndarray, inertia: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -58,7 +59,7 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
     acc = np.zeros((3, n))
     acc[2] = robot.gravity if with_gravity else 0.0  # base accelerates up: gravity
     prev = np.zeros((3, n))
-    w = wd = None  # the base is at rest
+    w = wd = ww = None  # the base is at rest
     forces, moments = [], []
     for i in range(3):
         z, o, r_i = axis[i], origin[i], rot[i]
@@ -66,11 +67,12 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
         if w is None:  # its parent at rest: no rotation terms
             wd, w = z * qdd[i], z * qd[i]
         else:
-            acc = acc + _cross_rows(wd, d) + _centripetal(w, d)
+            acc = acc + _cross_rows(wd, d) + _centripetal(w, d, ww)
             wd = wd + z * qdd[i] + _cross_rows(w, z * qd[i])
             w = w + z * qd[i]
+        ww = np.einsum("an,an->n", w, w)  # this link's, and its child's parent term
         r = com[i] - o
-        acc_c = acc + _cross_rows(wd, r) + _centripetal(w, r)
+        acc_c = acc + _cross_rows(wd, r) + _centripetal(w, r, ww)
         forces.append(robot.masses[i] * acc_c)
         inertia = robot.inertia[i]
         moments.append(_inertia_times(r_i, inertia, wd)
