@@ -54,6 +54,7 @@ GUESS_CHUNK = 6  # move times of the warm start's grid tried at once
 # the exact residual was 0.26-3.4x the screened one; a move screened out wrongly is only
 # solved by the OCP instead of returned as it is)
 WARM_SCREEN = 10.0
+REFINE_FIRST_WAIT_S = 0.05  # [s] planned waits above this try the fine LP before a round
 MODEL_ROUNDS = 3  # re-solves with the NLP's vibration model corrected to the model of record
 _MODELS: dict[tuple, ocp_model.OcpModel] = {}
 _METRICS: dict[int, np.ndarray] = {}
@@ -530,12 +531,17 @@ class MoveProblem:
         """One solve and its validation -> (Move or None, profile, info, w, LimitViolation or
         None). A velocity violation while the NLP has no velocity rows adds them and solves
         again, from the answer; other violations are returned for the caller's stage logic.
-        refine (`solve_lazy_torque`'s) sees each move before the validator does."""
+        refine (`solve_lazy_torque`'s) sees each move before the validator does, and a move
+        that the NLP planned to wait after before a model round (`_refine_first`)."""
         rounds = 0
         while True:
             profile, info, w = self.solve(torque, w0, t_min, lin)
             info.update(extra)
             residual = residual_of(self.request, profile, self.tm)
+            if rounds == 0 and refine is not None:
+                better = self._refine_first(profile, residual, info, refine)
+                if better is not None:
+                    return better, profile, info, w, None
             # the model round first: a move solved again is never validated (the validator
             # was a fifth of a leg's time, and a third of its runs were on such moves)
             if rounds < MODEL_ROUNDS and self._correct_model(profile, residual, info):
@@ -577,12 +583,29 @@ class MoveProblem:
             self._states = (profile, states)
         return self._states[1]
 
-    def _correct_model(self, prof: Profile, residual: Arrival, info: dict) -> bool:
-        """If the NLP's move `prof` (its exact nominal arrival `residual`, its solve's `info`)
-        arrives above the firing tolerance at the NLP's fire time in any model (model of
-        record, `dynamics.propagation`), take the NLP's modes from that move's path and move
-        each model's correction by what is left between the two; -> whether it did (then the
-        caller solves again)."""
+    def _refine_first(self, prof: Profile, residual: Arrival, info: dict, refine):
+        """refine's move for the NLP's move `prof` before its model round, if the NLP
+        planned to wait more than REFINE_FIRST_WAIT_S after it and that move fires no later
+        than the NLP planned (T + its wait): the round would correct the NLP's model towards
+        that plan and solve again, and the fine LP would then search from the new move
+        (its move fired sooner than such a plan on 22 of 22 legs of the service bench's
+        100-hole plan); or None."""
+        planned_wait = info.get("wait_nlp_s", 0.0)
+        if planned_wait <= REFINE_FIRST_WAIT_S or not self._model_off(prof, residual, info):
+            return None
+        better = refine(Move(request=self.request, profile=prof, backend=self.backend.name,
+                             status="optimal", residual=residual, solve_time_s=0.0,
+                             info=dict(info)))
+        tol = self.request.options.settle_tolerance_m
+        if better is None or (better.duration + better.settle_time(tol)
+                              > prof.duration + planned_wait):
+            return None
+        return better
+
+    def _model_off(self, prof: Profile, residual: Arrival, info: dict) -> bool:
+        """Whether the NLP's move `prof` (its exact nominal arrival `residual`, its solve's
+        `info`) arrives above the firing tolerance at the NLP's fire time in some model
+        (model of record, `dynamics.propagation`), where a model round can correct it."""
         opt = self.request.options
         bound = opt.residual_fraction * opt.settle_tolerance_m
         wait = info.get("wait_nlp_s", 0.0)
@@ -594,9 +617,15 @@ class MoveProblem:
         tip_nlp = info.get("residual_tip_nlp_m", 0.0)
         if tip_nlp > bound * (1 + SMOOTHING):
             return False  # the NLP could not meet the bound in its own model: no correction helps
-        if prof.qdd.shape != (self.n + 1, 3):
+        return prof.qdd.shape == (self.n + 1, 3)
+
+    def _correct_model(self, prof: Profile, residual: Arrival, info: dict) -> bool:
+        """If `_model_off`, take the NLP's modes from that move's path and move each model's
+        correction by what is left between the NLP's arrival and the exact one; -> whether
+        it did (then the caller solves again)."""
+        if not self._model_off(prof, residual, info):
             return False
-        self.correct_to(prof, prof.duration / self.t_ref, states)
+        self.correct_to(prof, prof.duration / self.t_ref, self.exact_states(prof, residual))
         return True
 
     def correct_to(self, prof: Profile, t_scaled: float, states: np.ndarray) -> None:
@@ -646,10 +675,11 @@ class MoveProblem:
         the slowed time, as before: bench/robust.py's robust plan fired 4.6 % above the
         tolerance that way and 5.3 % with the nominal start (the acceptance is 5 %).
 
-        refine : callable(Move) -> Move or None, optional -- given the torque-free stage's
-            moves before the validator sees them (unvalidated, their exact residual known) and
-            the torque stages' validated move; a validated move it returns ends the solve (the
-            OCP backend's fine LP, `fire_lp.fire_sooner`)
+        refine : callable(Move) -> Move or None, optional -- given the torque-free and the
+            linear stage's moves before the validator sees them (unvalidated, their exact
+            residual known; before a model round too, `_refine_first`) and the exact stage's
+            validated move; a validated move it returns ends the solve (the OCP backend's fine
+            LP, `fire_lp.fire_sooner`)
         """
         req = self.request
         lifted_kinds = {"torque", "position"}
@@ -661,9 +691,11 @@ class MoveProblem:
         t_start = 1.0 if self.models.count == 1 else max(k, 1.0)  # of a stage's first start
         need_exact = False
         if k <= 1.0:
-            # refined before validation here only: the validator refuses many of the torque
-            # stages' moves, which the next round replaces (an LP search on them cost ~100 ms,
-            # in vain), so theirs is refined once validated
+            # this stage's and the linear stage's moves are refined before validation; the
+            # validator refuses many of the exact stage's moves, which its next round replaces
+            # (an LP search on them cost ~100 ms, in vain), so those are refined once validated
+            # (the linear stage's: refused 0 of 82 times on the service bench's 100-hole
+            # plan, 1 of 61 on the flat example's)
             move, profile, info, w0, exc = self._attempt("none", started, {}, refine=refine)
             if move is not None:
                 return move
@@ -682,11 +714,11 @@ class MoveProblem:
             try:
                 move, profile, info, w0, exc = self._attempt(
                     "linear", started, {**info0, "torque_margin": margin, "linear_rounds": rounds},
-                    w0, t_start, self.linearization(iterate))
+                    w0, t_start, self.linearization(iterate), refine=refine)
             except InfeasibleMotionError:
                 break
             if move is not None:
-                return _refined(move, refine)
+                return move
             found = exc.report.violations
             if not {v.kind for v in found} <= lifted_kinds:
                 raise exc

@@ -174,6 +174,25 @@ def test_the_fine_lp_move_fires_sooner_and_below_the_tolerance_under_scipy():
     assert len(gains) >= 3 and np.median(gains) > 0.02
 
 
+def test_the_fine_lp_comes_before_a_model_round_when_the_nlp_planned_to_wait():
+    """A torque-limited hop from a ringing (seed 3, hop 11) whose NLP move arrives above its
+    planned residual and planned a wait: without the LP the OCP corrects its model and solves
+    again; with it the LP's move (validated) fires sooner than the NLP planned, so no model
+    round is solved, and scipy's model of record is below the tolerance at its fire time."""
+    from planner.motion import OcpBackend  # noqa: PLC0415
+
+    req = ringing_hops(ROBOT, 12, seed=3)[11]
+    coarse = plan_move(req, OcpBackend(fire_lp=False))
+    fine = plan_move(req, OcpBackend())
+    assert coarse.info.get("model_rounds", 0) >= 1 and coarse.info["torque_mode"] == "linear"
+    assert fine.status == "optimal_fine" and "model_rounds" not in fine.info
+    planned = fine.info["time_ratio"] * fine.info["t_ruckig_s"] + fine.info["wait_nlp_s"]
+    assert fine.info["wait_nlp_s"] > 0.05
+    assert fine.ready_time(TOL) <= planned
+    assert fine.ready_time(TOL) < coarse.ready_time(TOL)
+    _check_against_scipy(fine)
+
+
 def test_the_fine_lp_search_is_bounded_for_a_tiny_move_from_a_ringing(monkeypatch):
     """A 1e-9 rad move lasts milliseconds but waits ~0.1 s for the ringing: the LP search
     over move times stays bounded (it once ran thousands of LPs), and the move it returns
