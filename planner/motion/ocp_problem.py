@@ -527,19 +527,20 @@ class MoveProblem:
         return profile, info, w
 
     def _attempt(self, torque: str, started: float, extra: dict, w0=None, t_min: float = 1.0,
-                 lin: np.ndarray | None = None, refine=None):
+                 lin: np.ndarray | None = None, refine=None, early=None):
         """One solve and its validation -> (Move or None, profile, info, w, LimitViolation or
         None). A velocity violation while the NLP has no velocity rows adds them and solves
         again, from the answer; other violations are returned for the caller's stage logic.
-        refine (`solve_lazy_torque`'s) sees each move before the validator does, and a move
-        that the NLP planned to wait after before a model round (`_refine_first`)."""
+        refine (`solve_lazy_torque`'s) sees each move before the validator does; early (the
+        same, or given alone) a move that the NLP planned to wait after, before its model
+        round (`_refine_first`)."""
         rounds = 0
         while True:
             profile, info, w = self.solve(torque, w0, t_min, lin)
             info.update(extra)
             residual = residual_of(self.request, profile, self.tm)
-            if rounds == 0 and refine is not None:
-                better = self._refine_first(profile, residual, info, refine)
+            if rounds == 0 and early is not None:
+                better = self._refine_first(profile, residual, info, early)
                 if better is not None:
                     return better, profile, info, w, None
             # the model round first: a move solved again is never validated (the validator
@@ -675,11 +676,11 @@ class MoveProblem:
         the slowed time, as before: bench/robust.py's robust plan fired 4.6 % above the
         tolerance that way and 5.3 % with the nominal start (the acceptance is 5 %).
 
-        refine : callable(Move) -> Move or None, optional -- given the torque-free and the
-            linear stage's moves before the validator sees them (unvalidated, their exact
-            residual known; before a model round too, `_refine_first`) and the exact stage's
-            validated move; a validated move it returns ends the solve (the OCP backend's fine
-            LP, `fire_lp.fire_sooner`)
+        refine : callable(Move) -> Move or None, optional -- given the torque-free stage's
+            moves before the validator sees them (unvalidated, their exact residual known),
+            the torque-free and linear stages' moves before a model round (`_refine_first`)
+            and the torque stages' validated move; a validated move it returns ends the solve
+            (the OCP backend's fine LP, `fire_lp.fire_sooner`)
         """
         req = self.request
         lifted_kinds = {"torque", "position"}
@@ -691,12 +692,12 @@ class MoveProblem:
         t_start = 1.0 if self.models.count == 1 else max(k, 1.0)  # of a stage's first start
         need_exact = False
         if k <= 1.0:
-            # this stage's and the linear stage's moves are refined before validation; the
-            # validator refuses many of the exact stage's moves, which its next round replaces
-            # (an LP search on them cost ~100 ms, in vain), so those are refined once validated
-            # (the linear stage's: refused 0 of 82 times on the service bench's 100-hole
-            # plan, 1 of 61 on the flat example's)
-            move, profile, info, w0, exc = self._attempt("none", started, {}, refine=refine)
+            # refined before validation here only: the validator refuses many of the torque
+            # stages' moves, which the next round replaces (an LP search on them cost ~100 ms,
+            # in vain, or gave a move later than the next round's), so theirs is refined once
+            # validated
+            move, profile, info, w0, exc = self._attempt("none", started, {}, refine=refine,
+                                                         early=refine)
             if move is not None:
                 return move
             kinds = {v.kind for v in exc.report.violations}
@@ -714,11 +715,11 @@ class MoveProblem:
             try:
                 move, profile, info, w0, exc = self._attempt(
                     "linear", started, {**info0, "torque_margin": margin, "linear_rounds": rounds},
-                    w0, t_start, self.linearization(iterate), refine=refine)
+                    w0, t_start, self.linearization(iterate), early=refine)
             except InfeasibleMotionError:
                 break
-            if move is not None:
-                return move
+            if move is not None:  # validated; or the fine LP's already (`_refine_first`)
+                return move if move.status == "optimal_fine" else _refined(move, refine)
             found = exc.report.violations
             if not {v.kind for v in found} <= lifted_kinds:
                 raise exc

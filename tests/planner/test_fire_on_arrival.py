@@ -193,6 +193,26 @@ def test_the_fine_lp_comes_before_a_model_round_when_the_nlp_planned_to_wait():
     _check_against_scipy(fine)
 
 
+def test_a_torque_stage_move_the_validator_refuses_is_not_refined_before_the_next_round():
+    """The service bench's 10-hole plan's second leg (its departure state as the plan carried
+    it): the linear torque stage's NLP move, after its model rounds, still waits 0.65 s and
+    breaks a torque limit. Refined before validation, the LP's move fired at 0.70 s; the
+    stage's next round (the margin widened) fires at 0.32 s, and the OCP must not do worse."""
+    from planner.motion import MoveOptions, MoveRequest, OcpBackend  # noqa: PLC0415
+
+    req = MoveRequest(
+        ROBOT, np.array([-0.323578705924894, -0.7480849491497485, 0.8284075807780744]),
+        np.array([0.0, -0.8598860412830867, 1.0183161860697671]), ROBOT.limits,
+        MoveOptions(zeta=0.02, settle_tolerance_m=TOL, vibration_weight_s=0.005),
+        current_state=np.array([-8.329927070642192e-05, -0.00017108639885197972,
+                                0.0005562316845878953, 0.02911638006770714,
+                                0.03891683466028316, -0.05628125776874373]))
+    coarse = plan_move(req, OcpBackend(fire_lp=False))
+    fine = plan_move(req, OcpBackend())
+    assert coarse.info["torque_mode"] == "linear" and coarse.ready_time(TOL) < 0.4
+    assert fine.ready_time(TOL) <= coarse.ready_time(TOL) + 1e-12
+
+
 def test_the_fine_lp_search_is_bounded_for_a_tiny_move_from_a_ringing(monkeypatch):
     """A 1e-9 rad move lasts milliseconds but waits ~0.1 s for the ringing: the LP search
     over move times stays bounded (it once ran thousands of LPs), and the move it returns
