@@ -553,9 +553,7 @@ class MoveProblem:
             if refine is not None:
                 # the refinement first: when it gives a move (validated) that fires sooner, the
                 # NLP's move is never validated (the fine LP's legs spent 4 ms on that)
-                better = refine(Move(request=self.request, profile=profile,
-                                     backend=self.backend.name, status="optimal",
-                                     residual=residual, solve_time_s=0.0, info=dict(info)))
+                better = refine(self._unvalidated(profile, residual, info))
                 if better is not None:
                     return better, profile, info, w, None
             try:
@@ -584,6 +582,11 @@ class MoveProblem:
             self._states = (profile, states)
         return self._states[1]
 
+    def _unvalidated(self, prof: Profile, residual: Arrival, info: dict) -> Move:
+        """The NLP's move as refine sees it: not yet validated, its exact arrival known."""
+        return Move(request=self.request, profile=prof, backend=self.backend.name,
+                    status="optimal", residual=residual, solve_time_s=0.0, info=dict(info))
+
     def _refine_first(self, prof: Profile, residual: Arrival, info: dict, refine):
         """refine's move for the NLP's move `prof` before its model round, if the NLP
         planned to wait more than REFINE_FIRST_WAIT_S after it and that move fires no later
@@ -594,9 +597,7 @@ class MoveProblem:
         planned_wait = info.get("wait_nlp_s", 0.0)
         if planned_wait <= REFINE_FIRST_WAIT_S or not self._model_off(prof, residual, info):
             return None
-        better = refine(Move(request=self.request, profile=prof, backend=self.backend.name,
-                             status="optimal", residual=residual, solve_time_s=0.0,
-                             info=dict(info)))
+        better = refine(self._unvalidated(prof, residual, info))
         tol = self.request.options.settle_tolerance_m
         if better is None or (better.duration + better.settle_time(tol)
                               > prof.duration + planned_wait):
