@@ -19,6 +19,11 @@ from dynamics.compiled_code import load_function
 from dynamics.kinematics import _as_poses, chain_rows
 from dynamics.robot import RobotModel, model_key
 
+# poses per Newton-Euler pass: a larger stack's temporaries leave the cache, and past glibc's
+# mmap threshold (32 MiB) each is fresh memory faulted in page by page (150,000 poses: 0.82 s
+# in one pass on fresh memory, 0.07 s in blocks of 8192; the same bits, tests)
+BLOCK_POSES = 8192
+
 
 def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b for component-major stacks, shape (3, n): one contiguous row per component."""
@@ -48,12 +53,26 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
     The stack is walked component-major, (3, n): every vector operation runs over one
     contiguous row of n rather than n tiny (3,) vectors. Link inertias act in each
     link's frame: I_world v = R (I (R^T v)), three small products instead of forming R I R^T.
+    A large stack goes in blocks of BLOCK_POSES (`_rnea_rows`).
     """
     q = _as_poses(q)
     lead = q.shape[:-1]
     n = int(np.prod(lead, dtype=np.int64))
-    qd = np.broadcast_to(_as_poses(qd, "qd"), q.shape).reshape(n, 3).T
-    qdd = np.broadcast_to(_as_poses(qdd, "qdd"), q.shape).reshape(n, 3).T
+    q = q.reshape(n, 3)
+    qd = np.broadcast_to(_as_poses(qd, "qd"), lead + (3,)).reshape(n, 3).T
+    qdd = np.broadcast_to(_as_poses(qdd, "qdd"), lead + (3,)).reshape(n, 3).T
+    if n <= BLOCK_POSES:
+        return _rnea_rows(robot, q, qd, qdd, with_gravity).T.reshape(lead + (3,))
+    tau = np.empty((3, n))
+    for lo in range(0, n, BLOCK_POSES):
+        hi = min(lo + BLOCK_POSES, n)
+        tau[:, lo:hi] = _rnea_rows(robot, q[lo:hi], qd[:, lo:hi], qdd[:, lo:hi], with_gravity)
+    return tau.T.reshape(lead + (3,))
+
+
+def _rnea_rows(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
+    """`_rnea` on one block: q (n, 3), qd and qdd (3, n) -> tau (3, n), [N m]."""
+    n = q.shape[0]
     st = chain_rows(robot, q)
     rot, origin, axis, com, tool = st.rotation, st.origin, st.axis, st.com, st.tool
     acc = np.zeros((3, n))
@@ -91,7 +110,7 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
             f_next = forces[i]
         n_next, o_next = moment, o
         tau[i] = np.einsum("an,an->n", axis[i], moment)
-    return tau.T.reshape(lead + (3,))
+    return tau
 
 
 def inverse_dynamics(robot: RobotModel, q, qd, qdd) -> np.ndarray:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -31,6 +32,8 @@ from dynamics.response import (
 from dynamics.rigid_body import gravity, inverse_dynamics
 from dynamics.robot import RobotModel
 from planner.errors import InvalidParameterError
+from planner.motion.move import Profile
+from planner.piece_table import PieceTable
 
 JOINT_NAMES = ("j1", "j2", "j3")
 MIN_RATE_HZ, MAX_RATE_HZ = 10.0, 1000.0
@@ -149,18 +152,36 @@ class PlanTrajectory:
 
     @property
     def duration(self) -> float:
+        if not self.segments:
+            return 0.0
         last = self.segments[-1]
-        return last.t0 + last.duration if self.segments else 0.0
+        return last.t0 + last.duration
 
     @property
     def breakpoints(self) -> np.ndarray:
         """Every segment boundary and every move's breakpoints on the plan's clock, [s]."""
+        table = self._table
+        if table is not None:
+            durations = np.array([s.duration for s in self.segments], dtype=float)
+            return table.breakpoints(durations, self.duration)
         pts = [np.array([0.0, self.duration])]
         for seg in self.segments:
             pts.append(np.array([seg.t0, seg.t0 + seg.duration]))
             if isinstance(seg, MoveSegment) and getattr(seg.move, "knots", None) is not None:
                 pts.append(seg.t0 + np.asarray(seg.move.knots))
         return np.unique(np.concatenate(pts))
+
+    @cached_property
+    def _table(self) -> PieceTable | None:
+        """The segments as one table of pieces (`planner.piece_table`), when every move has
+        a Profile (a plan's moves do); else evaluation goes segment by segment."""
+        profiles = []
+        for seg in self.segments:
+            prof = getattr(seg.move, "profile", None) if isinstance(seg, MoveSegment) else None
+            if isinstance(seg, MoveSegment) and not isinstance(prof, Profile):
+                return None
+            profiles.append(prof)
+        return PieceTable.of(self.segments, profiles)
 
     @property
     def static_intervals(self) -> np.ndarray:
@@ -173,10 +194,21 @@ class PlanTrajectory:
         t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
         order = np.argsort(t, kind="stable")
         ts = t[order]
-        starts = np.array([s.t0 for s in self.segments])
+        table = self._table
+        starts = table.starts if table is not None else np.array([s.t0 for s in self.segments])
         # each segment owns a contiguous run of the sorted times
         edges = np.searchsorted(ts, starts, side="right" if left else "left")
         edges = np.r_[0, edges[1:], ts.size]
+        if table is not None and self.segments:
+            seg = np.repeat(np.arange(len(self.segments)), np.diff(edges))
+            out = [np.empty((t.size, 3)) for _ in range(4)]
+            for o, v in zip(out, table.evaluate(ts, seg, left), strict=True):
+                o[order] = v
+            return tuple(out)
+        return self._evaluate_each(t, order, ts, edges, left)
+
+    def _evaluate_each(self, t, order, ts, edges, left: bool):
+        """`_evaluate` segment by segment, each by its move's own evaluate."""
         out = [np.zeros((t.size, 3)) for _ in range(4)]
         for k, seg in enumerate(self.segments):
             lo, hi = edges[k], edges[k + 1]

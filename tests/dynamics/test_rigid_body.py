@@ -83,3 +83,21 @@ def test_newton_euler_keeps_the_stack_shape_pose_by_pose():
                                gravity(ROBOT, Q), rtol=0, atol=1e-12)
     assert inverse_dynamics(ROBOT, Q[:0], QD[:0], QDD[:0]).shape == (0, 3)
     assert mass_matrix(ROBOT, q).shape == (5, 10, 3, 3)
+
+
+def test_a_large_stack_in_blocks_gives_the_bits_of_one_pass(monkeypatch):
+    """Blocks of BLOCK_POSES (a cache's worth) change no bit: each pose is computed alone."""
+    import dynamics.rigid_body as rb
+
+    rng = np.random.default_rng(5)
+    n = 2 * 64 + 37
+    q, qd, qdd = (rng.uniform(-2.0, 2.0, (n, 3)) for _ in range(3))
+    whole = inverse_dynamics(ROBOT, q, qd, qdd)  # one pass: n <= BLOCK_POSES
+    monkeypatch.setattr(rb, "BLOCK_POSES", 64)
+    blocked = inverse_dynamics(ROBOT, q.reshape(n, 1, 3), qd.reshape(n, 1, 3),
+                               qdd.reshape(n, 1, 3))
+    assert blocked.shape == (n, 1, 3)
+    np.testing.assert_array_equal(blocked.reshape(n, 3), whole)
+    np.testing.assert_array_equal(gravity(ROBOT, q), rb._rnea(ROBOT, q, 0 * q, 0 * q, True))
+    monkeypatch.setattr(rb, "BLOCK_POSES", 8192)
+    np.testing.assert_array_equal(gravity(ROBOT, q), rb._rnea(ROBOT, q, 0 * q, 0 * q, True))
