@@ -35,8 +35,8 @@ from dynamics.response import (
 )
 from dynamics.rigid_body import gravity, inverse_dynamics
 from dynamics.robot import RobotModel
+from planner import ahead, workers
 from planner import budget as work
-from planner import workers
 from planner.band import replay
 from planner.errors import InfeasibleMotionError, PlanTimeoutError, UnreachableError
 from planner.motion import plan_move
@@ -144,42 +144,49 @@ CANCEL_WAIT_S = 0.5  # a cancelled plan's running legs get this long before the 
 AHEAD_CHUNKS = 4  # chunks in flight per worker: a re-plan waits behind at most these
 
 
-def _moves(requests, backend, deadline, progress, check=None) -> list:
+def _moves(requests, backend, deadline, progress, check=None, known=None) -> list:
     """Every leg's Move, in order; in parallel over the cores for a large plan.
 
     check : callable(k, Move) -> MoveRequest or None, optional -- called in leg order as the
         moves come in; a request it returns is planned in place of leg k (a re-plan, sent to
         the pool ahead of the legs not yet sent, while the pool goes on with the others), and
         check sees that move next
+    known : {k: Move}, optional -- legs already planned from requests[k] (planner.ahead)
     """
     check = check or (lambda _k, _move: None)
+    known = known or {}
     moves = []
     if len(requests) < PARALLEL_MIN_LEGS:
         for i, req in enumerate(requests):
-            while req is not None:
+            move = known.get(i)
+            while True:
                 if time.monotonic() > deadline:
                     raise PlanTimeoutError(
                         "the plan ran past its time limit while timing moves",
                         [{"stage": "moves", "legs_done": i}],
                     )
-                move = plan_move(req, backend=backend)
-                req = check(i, move)
+                move = plan_move(req, backend=backend) if move is None else move
+                if (again := check(i, move)) is None:
+                    break
+                req, move = again, None
             moves.append(move)
             progress(0.2 + 0.7 * (i + 1) / len(requests))
         return moves
     pool = _pool()
     n_workers = pool._max_workers or 1
+    todo = [k for k in range(len(requests)) if k not in known]
     # small chunks: the last ones finish close together (a move takes 10-50 ms; one more
     # round trip to a worker well under one)
-    size = max(2, math.ceil(len(requests) / (16 * n_workers)))
-    chunks = [requests[i : i + size] for i in range(0, len(requests), size)]
+    size = max(2, math.ceil(len(todo) / (16 * n_workers)))
+    chunks = [todo[i : i + size] for i in range(0, len(todo), size)]
     gen = workers.next_generation()
     futures: list = []  # every future sent, chunks and re-plans (to cancel them)
     sent: list = []  # the chunks' futures, in order
 
     def top_up() -> None:
         while len(sent) < len(chunks) and len(sent) - len(done) < AHEAD_CHUNKS * n_workers:
-            sent.append(pool.submit(_plan_legs, chunks[len(sent)], backend, gen))
+            legs = [requests[k] for k in chunks[len(sent)]]
+            sent.append(pool.submit(_plan_legs, legs, backend, gen))
             futures.append(sent[-1])
 
     def result(fut) -> list:
@@ -191,6 +198,12 @@ def _moves(requests, backend, deadline, progress, check=None) -> list:
                 [{"stage": "moves", "legs_done": len(moves)}],
             ) from exc
 
+    def take(move) -> None:  # leg len(moves), as check accepts it
+        while (again := check(len(moves), move)) is not None:
+            futures.append(pool.submit(_plan_legs, [again], backend, gen))
+            move = result(futures[-1])[0]
+        moves.append(move)
+
     done: list = []
     try:
         top_up()
@@ -198,12 +211,13 @@ def _moves(requests, backend, deadline, progress, check=None) -> list:
             legs = result(sent[c])
             done.append(c)
             top_up()
-            for move in legs:
-                while (again := check(len(moves), move)) is not None:
-                    futures.append(pool.submit(_plan_legs, [again], backend, gen))
-                    move = result(futures[-1])[0]
-                moves.append(move)
+            for k, move in zip(chunks[c], legs, strict=True):
+                while len(moves) < k:
+                    take(known[len(moves)])
+                take(move)
             progress(0.2 + 0.7 * (c + 1) / len(chunks))
+        while len(moves) < len(requests):
+            take(known[len(moves)])
     except BaseException:
         _cancel_legs(futures, gen)
         raise
@@ -280,14 +294,24 @@ def plan(
 
     t0 = time.perf_counter()
     budget = min(plan_budget_s(len(usable)), max(deadline - time.monotonic(), 0.05) / 4)
-    order = order_holes(
-        [np.array([q for _, q in v.alternatives]) for v in usable],
-        start_q,
-        request.limits,
-        closed=opts.return_to_start,
-        as_given=opts.ordering == "as_given",
-        time_limit_s=budget,
-    )
+    # robust: the OCP bounds each arrival in the band's models too, each leg departing from
+    # that model's own ringing of the blows
+    band = opts.robust if (opts.robust is not None and opts.timing == "ocp"
+                           and opts.cancel_ringing) else None
+    tour = ([np.array([q for _, q in v.alternatives]) for v in usable], start_q,
+            request.limits)
+    closed, as_given = opts.return_to_start, opts.ordering == "as_given"
+    planned: dict = {}  # legs planned ahead, while the ordering ran (planner.ahead)
+    if len(usable) + closed >= PARALLEL_MIN_LEGS and not as_given:
+        order, planned = ahead.order_planning_ahead(
+            _pool().submit(order_holes, *tour, closed=closed, time_limit_s=budget),
+            lambda: order_holes(*tour, closed=closed, time_limit_s=budget * ahead.QUICK_SHARE),
+            lambda o: _leg_requests(robot, request, [usable[h] for h in o.order],
+                                    [o.q[h] for h in o.order], band)[1],
+            lambda reqs, gen: _pool().submit(_plan_legs, reqs, opts.timing, gen),
+            deadline)
+    else:
+        order = order_holes(*tour, closed=closed, as_given=as_given, time_limit_s=budget)
     seq = [usable[h] for h in order.order]
     configs = [order.q[h] for h in order.order]
     stages["ordering"] = time.perf_counter() - t0
@@ -296,30 +320,10 @@ def plan(
     t0 = time.perf_counter()
     gun = pattern.gun
     seq = riveted_verdicts(robot, seq, configs, gun)
-    move_opts = MoveOptions(
-        zeta=gun.damping_ratio,
-        settle_tolerance_m=opts.settle_tolerance_m,
-        vibration_weight_s=opts.vibration_weight,
-    )
-    path = [start_q] + configs + ([start_q] if opts.return_to_start else [])
-    # hole k's departure state follows from its pose, gun and arrival state: every leg is
-    # first planned from the ringing its hole's blows leave after an arrival at rest, so the
-    # legs stay parallel; `_settle_chain` then carries the true states and re-plans the legs
-    # whose true arrival is above the tolerance
-    ringing = blow_ringing(robot, seq, configs, gun)
-    starts = [np.zeros(6)] + (list(ringing) if opts.cancel_ringing else
-                              [np.zeros(6)] * len(ringing))
-    # robust: the OCP bounds each arrival in the band's models too, each leg departing from
-    # that model's own ringing of the blows
-    band = opts.robust if (opts.robust is not None and opts.timing == "ocp"
-                           and opts.cancel_ringing) else None
-    band_starts = _band_ringing(robot, seq, configs, gun, band, len(path) - 1)
-    requests = [
-        MoveRequest(robot, a, b, request.limits, move_opts, current_state=x0, band=band,
-                    band_states=xb)
-        for a, b, x0, xb in zip(path[:-1], path[1:], starts[: len(path) - 1], band_starts,
-                                strict=True)
-    ]
+    ringing, requests = _leg_requests(robot, request, seq, configs, band)
+    known = {k: planned[key] for k, r in enumerate(requests)
+             if (key := ahead.leg_key(r)) in planned}
+    stages["legs_planned_ahead"], stages["legs_taken_ahead"] = len(planned), len(known)
     work.check_moves([r.distance for r in requests], request.limits,
                      len(seq) * gun.duration_s, request.budget)
     try:
@@ -330,8 +334,8 @@ def plan(
         # it, while the pool goes on with the later legs
         moves = _moves(requests, opts.timing, deadline, progress,
                        carry.check if (opts.cancel_ringing and opts.timing == "ocp"
-                                       and band is None) else None)
-        chain = _settle_chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
+                                       and band is None) else None, known)
+        chain = carry.chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
         replanned = carry.replanned
         if opts.robust is not None:  # fire when the band's worst case is below tolerance
             zetas, stiff = opts.robust.firing_models(robot, gun.damping_ratio)
@@ -370,7 +374,7 @@ def plan(
     work.check_duration(traj.duration, request.budget, "the firing waits included")
 
     t0 = time.perf_counter()
-    end_q = path[-1]
+    end_q = start_q if opts.return_to_start else configs[-1]
     report = validate_trajectory(
         traj, robot, request.limits, current_q=start_q, target_q=end_q, max_step_s=VALIDATION_STEP_S
     )
@@ -403,6 +407,34 @@ def plan(
         trajectory=traj,
         stage_times_s=stages,
     )
+
+
+def _leg_requests(robot, request: PlanRequest, seq, configs, band) -> tuple:
+    """The legs of the tour through `seq` (verdicts) at `configs` -> (ringing (n, 6): each
+    hole's blow train's, requests: one MoveRequest per leg)."""
+    opts, gun = request.options, request.pattern.gun
+    start_q = np.asarray(request.start_q, dtype=float)
+    move_opts = MoveOptions(
+        zeta=gun.damping_ratio,
+        settle_tolerance_m=opts.settle_tolerance_m,
+        vibration_weight_s=opts.vibration_weight,
+    )
+    path = [start_q] + list(configs) + ([start_q] if opts.return_to_start else [])
+    # hole k's departure state follows from its pose, gun and arrival state: every leg is
+    # first planned from the ringing its hole's blows leave after an arrival at rest, so the
+    # legs stay parallel; `_settle_chain` then carries the true states and re-plans the legs
+    # whose true arrival is above the tolerance
+    ringing = blow_ringing(robot, seq, configs, gun)
+    starts = [np.zeros(6)] + (list(ringing) if opts.cancel_ringing else
+                              [np.zeros(6)] * len(ringing))
+    band_starts = _band_ringing(robot, seq, configs, gun, band, len(path) - 1)
+    requests = [
+        MoveRequest(robot, a, b, request.limits, move_opts, current_state=x0, band=band,
+                    band_states=xb)
+        for a, b, x0, xb in zip(path[:-1], path[1:], starts[: len(path) - 1], band_starts,
+                                strict=True)
+    ]
+    return ringing, requests
 
 
 def blow_ringing(robot, seq, configs, gun) -> np.ndarray:
@@ -495,22 +527,40 @@ class _Replanner:
         self.x = np.zeros(6)  # the departure state of the next leg to check
         self.asked: set[int] = set()
         self.replanned = 0
+        self.kept = SettleChain([], [], [])  # the accepted legs' chain, as `_settle_chain`'s
+        self.whole = True  # False once a leg never settles (`_settle_chain` then says why)
 
     def check(self, k: int, move) -> MoveRequest | None:
         tm = self.targets[k]
         arrival = move.residual.from_departure(tm, move.request.current_state, self.x)
         if k >= self.n_holes:  # the way back to the start
+            self._keep(arrival)
             return None
         settle = arrival.settle_time(self.tolerance)
         if not math.isfinite(settle):
-            return None  # `_settle_chain` says why
+            self.whole = False
+            return None
         late = settle > move.settle_time(self.tolerance) + REPLAN_ABOVE_S
         if late and k not in self.asked and time.monotonic() < self.deadline:
             self.asked.add(k)
             self.replanned += 1
             return replace_state(move.request, self.x)
+        self._keep(arrival, settle)
         self.x = _departure(arrival, tm, settle, self.ringing[k], self.gun)
         return None
+
+    def _keep(self, arrival, settle: float | None = None) -> None:
+        self.kept.departures.append(self.x)
+        self.kept.arrivals.append(arrival)
+        if settle is not None:
+            self.kept.settle_s.append(settle)
+
+    def chain(self, moves, targets, ringing, gun, tolerance) -> SettleChain:
+        """`_settle_chain` of the moves it accepted: the states it carried (the same
+        computation, leg by leg), unless a leg never settles."""
+        if self.whole and len(self.kept.arrivals) == len(moves):
+            return self.kept
+        return _settle_chain(moves, targets, ringing, gun, tolerance)
 
 
 def _timeline(seq, configs, moves, targets, chain: SettleChain, gun):

@@ -230,3 +230,29 @@ def test_a_leg_the_check_asks_for_again_is_planned_again_in_leg_order(in_pool):
     for k in (0, 1, *range(3, n)):
         assert np.array_equal(moves[k].request.target_q, reqs[k].target_q)
         assert np.array_equal(moves[k].request.current_state, np.zeros(6))
+
+
+def test_the_chain_the_check_carried_is_the_settle_chain_of_the_plans_moves():
+    """A nominal OCP plan keeps the states its re-plan check carried leg by leg: they are,
+    bit for bit, `_settle_chain`'s from the plan's own moves."""
+    from dataclasses import replace as dc_replace
+
+    from planner import plan as planner_plan
+    from planner.trajectory import DwellSegment, MoveSegment
+
+    pattern = _example("flat_panel.json")
+    res = plan(PlanRequest.for_robot(ROBOT, dc_replace(pattern, holes=pattern.holes[:12])),
+               ROBOT)
+    segs = res.trajectory.segments
+    moves = [s for s in segs if isinstance(s, MoveSegment)]
+    dwells = [s for s in segs if isinstance(s, DwellSegment)]
+    gun = pattern.gun
+    ringing = planner_plan.blow_ringing(ROBOT, [h.verdict for h in res.holes],
+                                        [h.verdict.q for h in res.holes], gun)
+    chain = planner_plan._settle_chain([s.move for s in moves], [s.target for s in moves],
+                                       ringing, gun, res.request.options.settle_tolerance_m)
+    assert len(chain.departures) == len(moves) and len(chain.settle_s) == len(dwells)
+    for seg, x in zip(moves, chain.departures, strict=True):
+        np.testing.assert_array_equal(seg.departure_state, x)
+    assert [d.settle_s for d in dwells] == chain.settle_s
+    assert [h.residual_tip_m for h in res.holes] == [a.tip_amplitude for a in chain.arrivals]
