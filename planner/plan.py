@@ -21,7 +21,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -175,28 +175,32 @@ def _moves(requests, backend, deadline, progress, check=None, known=None) -> lis
     pool = _pool()
     n_workers = pool._max_workers or 1
     todo = [k for k in range(len(requests)) if k not in known]
-    # small chunks: the last ones finish close together (a move takes 10-50 ms; one more
-    # round trip to a worker well under one)
-    size = max(2, math.ceil(len(todo) / (16 * n_workers)))
-    chunks = [todo[i : i + size] for i in range(0, len(todo), size)]
+    chunks = _chunks(todo, n_workers)
     gen = workers.next_generation()
     futures: list = []  # every future sent, chunks and re-plans (to cancel them)
     sent: list = []  # the chunks' futures, in order
 
     def top_up() -> None:
-        while len(sent) < len(chunks) and len(sent) - len(done) < AHEAD_CHUNKS * n_workers:
+        # the window counts the chunks finished, consumed or not: while this process waits
+        # for a re-plan (queued behind the window), the workers go on with the next chunks
+        finished = sum(f.done() for f in sent)
+        while len(sent) < len(chunks) and len(sent) - finished < AHEAD_CHUNKS * n_workers:
             legs = [requests[k] for k in chunks[len(sent)]]
             sent.append(pool.submit(_plan_legs, legs, backend, gen))
             futures.append(sent[-1])
 
     def result(fut) -> list:
-        try:
-            return fut.result(timeout=max(deadline - time.monotonic(), 0.0))
-        except TimeoutError as exc:
-            raise PlanTimeoutError(
-                "the plan ran past its time limit while timing moves",
-                [{"stage": "moves", "legs_done": len(moves)}],
-            ) from exc
+        while not fut.done():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise PlanTimeoutError(
+                    "the plan ran past its time limit while timing moves",
+                    [{"stage": "moves", "legs_done": len(moves)}],
+                )
+            wait([fut, *(f for f in sent if not f.done())], timeout=left,
+                 return_when=FIRST_COMPLETED)
+            top_up()
+        return fut.result()
 
     def take(move) -> None:  # leg len(moves), as check accepts it
         while (again := check(len(moves), move)) is not None:
@@ -204,12 +208,10 @@ def _moves(requests, backend, deadline, progress, check=None, known=None) -> lis
             move = result(futures[-1])[0]
         moves.append(move)
 
-    done: list = []
     try:
         top_up()
         for c in range(len(chunks)):
             legs = result(sent[c])
-            done.append(c)
             top_up()
             for k, move in zip(chunks[c], legs, strict=True):
                 while len(moves) < k:
@@ -222,6 +224,20 @@ def _moves(requests, backend, deadline, progress, check=None, known=None) -> lis
         _cancel_legs(futures, gen)
         raise
     return moves
+
+
+def _chunks(legs: list, n_workers: int) -> list:
+    """The legs in chunks for the pool: 1/16 of a worker's share, or less near the end, where
+    each is a quarter of what is left per worker (at least 2): the last ones finish close
+    together (a move takes 10-50 ms; one more round trip to a worker well under one; the
+    1000-hole grid's last chunk of 32 legs kept one core idle for 0.9-1.0 s)."""
+    size = max(2, math.ceil(len(legs) / (16 * n_workers)))
+    chunks, lo = [], 0
+    while lo < len(legs):
+        step = min(size, max(2, math.ceil((len(legs) - lo) / (4 * n_workers))))
+        chunks.append(legs[lo : lo + step])
+        lo += step
+    return chunks
 
 
 def _cancel_legs(futures, gen: int) -> None:
