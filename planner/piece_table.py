@@ -91,10 +91,16 @@ class PieceTable:
         if i.size == 0:
             return tuple(out)
         s = seg[i]
-        raw = ts[i] - self.starts[s]
+        for o, x in zip(out, self.at_local(ts[i] - self.starts[s], s, left), strict=True):
+            o[i] = x
+        return tuple(out)
+
+    def at_local(self, raw: np.ndarray, s: np.ndarray, left: bool = False) -> tuple:
+        """q, qd, qdd, jerk, each (n, 3), of the moves s (n,) (segment indices) at their own
+        times raw (n,) [s]: each as its Profile's evaluate (left: evaluate_left) at raw."""
         dur = self.duration[s]
         t = np.minimum(np.maximum(raw, 0.0), dur)
-        key = np.empty(i.size, dtype=complex)
+        key = np.empty(s.size, dtype=complex)
         key.real, key.imag = s, t
         pos = np.searchsorted(self.knot_keys, key, side="left" if left else "right")
         empty = self.n_pieces[s] == 0
@@ -117,9 +123,20 @@ class PieceTable:
         if empty.any():  # a move without pieces rests at its start
             e = np.flatnonzero(empty)
             p[e], v[e], a[e], j[e] = self.first[0][s[e]], 0.0, 0.0, 0.0
-        for o, x in zip(out, (p, v, a, j), strict=True):
-            o[i] = x
-        return tuple(out)
+        return p, v, a, j
+
+    def move_samples(self, step: float) -> tuple:
+        """Every move's own times 0, step, 2 step, ... below its duration (as np.arange
+        gives them) and its knots -> (times (n,) [s], segment indices (n,)): a stack for
+        `at_local`."""
+        moves = np.flatnonzero(self.is_move)
+        counts = np.ceil(self.duration[moves] / step).astype(np.int64)
+        first = np.repeat(np.cumsum(counts) - counts, counts)
+        grid = (np.arange(int(counts.sum())) - first) * step
+        n_knots = np.diff(np.r_[self.knot_off, self.knot_keys.size])
+        return (np.concatenate([grid, self.knot_keys.imag]),
+                np.concatenate([np.repeat(moves, counts), np.repeat(np.arange(n_knots.size),
+                                                                    n_knots)]))
 
     def breakpoints(self, durations: np.ndarray, total: float) -> np.ndarray:
         """Every segment boundary and every move's knots on the plan's clock, [s]

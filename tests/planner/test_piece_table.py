@@ -110,3 +110,20 @@ def test_a_segment_whose_move_has_no_profile_goes_segment_by_segment(flat_ocp_pl
     t = _times(same, 2)
     for a, b in zip(bare.evaluate(t), same.evaluate(t), strict=True):  # (no left limits)
         np.testing.assert_array_equal(a, b)
+
+
+def test_every_moves_own_samples_at_once_are_its_own_evaluation(flat_ocp_plan):
+    """`move_samples` + `at_local` (the plan summary's peak torques): each move's np.arange
+    grid and knots, evaluated as the move itself does."""
+    traj = flat_ocp_plan.trajectory
+    t, seg = traj._table.move_samples(2e-3)
+    got = traj._table.at_local(t, seg)
+    moves = [s.move for s in traj.segments if isinstance(s, MoveSegment)]
+    want = [m.evaluate(np.r_[np.arange(0.0, m.duration, 2e-3), m.knots]) for m in moves]
+    counts = [len(np.arange(0.0, m.duration, 2e-3)) for m in moves]
+    order = np.argsort(np.r_[np.repeat(np.arange(len(moves)), counts),
+                             np.repeat(np.arange(len(moves)), [m.knots.size for m in moves])],
+                       kind="stable")  # move by move: its grid, then its knots
+    assert t.size == sum(w[0].shape[0] for w in want)
+    for i in range(4):
+        np.testing.assert_array_equal(got[i][order], np.concatenate([w[i] for w in want]))
