@@ -367,12 +367,24 @@ def branch_cost_matrix(candidates, start_q, limits: Limits) -> np.ndarray:
 
 
 def _best_branches(cands, seq, start_q, limits, closed):
-    """Viterbi over the branches of the holes in `seq`: exact least total move time."""
+    """Viterbi over the branches of the holes in `seq`: exact least total move time.
+
+    Every step's move times in one batched call (the holes' branches padded to the most any
+    has; a padded branch is never a move's end nor, at +inf, a path's best)."""
     first = cands[seq[0]]
     value = move_time(start_q, first, limits)  # (k,)
     back = []
-    for prev, cur in zip(seq[:-1], seq[1:], strict=True):
-        step = move_time(cands[prev][:, None, :], cands[cur][None, :, :], limits)  # (kp, kc)
+    if len(seq) > 1:
+        k = max(len(cands[h]) for h in seq)
+        padded = np.zeros((len(seq), k, N_DOF))
+        real = np.zeros((len(seq), k), dtype=bool)
+        for i, h in enumerate(seq):
+            padded[i, : len(cands[h])] = cands[h]
+            real[i, : len(cands[h])] = True
+        steps = move_time(padded[:-1, :, None, :], padded[1:, None, :, :], limits)
+        steps[~(real[:-1, :, None] & real[1:, None, :])] = np.inf
+    for i, cur in enumerate(seq[1:]):
+        step = steps[i, : len(cands[seq[i]]), : len(cands[cur])]  # (kp, kc)
         total = value[:, None] + step
         arg = np.argmin(total, axis=0)  # first minimum: ties go to the lower branch
         back.append(arg)
