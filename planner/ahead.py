@@ -5,14 +5,15 @@ holes) on one core, and a plan's legs can only be planned once its tour is known
 core idled through it. Here the TSP runs in a pool worker instead, while the planning process
 finds a quick tour (QUICK_SHARE of the budget) and sends that tour's legs from its start, a
 few at a time, each edge both ways (`_both_ways`), to the other worker until the full tour is
-in. A leg of the final tour whose request is
-exactly one planned ahead (the same poses and departure states, bit for bit: `leg_key`) takes
-that move. It is the move the pool would have planned from the same request, so a plan is
-the same with or without this (tests/planner/test_ahead.py); a leg the final tour does not
-have was planned in vain, on a core that had nothing else to do.
+in. A leg of the final tour whose request is exactly one planned ahead (the same poses and
+departure states, bit for bit: `leg_key`) takes that move. It is the move the pool would have
+planned from the same request, so a plan is the same with or without this
+(tests/planner/test_ahead.py); a leg the final tour does not have was planned in vain, on a
+core that had nothing else to do.
 
-On the 1000-hole grid of bench/plan.py a quick tour of 0.1 s shared 88-91 % of its legs with
-three tours of the full 1 s (the full tours with each other: 94 %).
+On the 1000-hole grid of bench/plan.py (scratch runs, loaded machine) 20-40 legs were planned
+ahead and 9-26 of them taken: about half, as each edge is sent both ways and the tours of a
+grid, many of one cost, share most edges but not their direction.
 """
 
 from __future__ import annotations

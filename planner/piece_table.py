@@ -50,8 +50,8 @@ class PieceTable:
                             dtype=np.int64)
         n_knots = np.array([p.knots.size if p is not None else 0 for p in profiles],
                            dtype=np.int64)
-        piece_off = np.concatenate([[0], np.cumsum(n_pieces)[:-1]]).astype(np.int64)
-        knot_off = np.concatenate([[0], np.cumsum(n_knots)[:-1]]).astype(np.int64)
+        piece_off = np.concatenate([[0], np.cumsum(n_pieces)])[:m].astype(np.int64)
+        knot_off = np.concatenate([[0], np.cumsum(n_knots)])[:m].astype(np.int64)
         moves = [p for p in profiles if p is not None]
         knots = np.concatenate([p.knots for p in moves]) if moves else np.zeros(0)
         keys = np.empty(knots.size, dtype=complex)

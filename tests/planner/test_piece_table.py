@@ -93,6 +93,7 @@ def test_a_move_without_pieces_and_moves_of_other_backends():
     _assert_same(PlanTrajectory(robot=ROBOT, segments=(replace(d, t0=0.0),), zeta=0.02))
     empty = PlanTrajectory(robot=ROBOT, segments=(), zeta=0.02)
     assert all(a.shape == (2, 3) and not a.any() for a in empty.evaluate([0.0, 1.0]))
+    np.testing.assert_array_equal(empty.breakpoints, [0.0])
 
 
 def test_a_segment_whose_move_has_no_profile_goes_segment_by_segment(flat_ocp_plan):
