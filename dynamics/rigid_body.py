@@ -61,8 +61,6 @@ def _rnea(robot: RobotModel, q, qd, qdd, with_gravity: bool) -> np.ndarray:
     q = q.reshape(n, 3)
     qd = np.broadcast_to(_as_poses(qd, "qd"), lead + (3,)).reshape(n, 3).T
     qdd = np.broadcast_to(_as_poses(qdd, "qdd"), lead + (3,)).reshape(n, 3).T
-    if n <= BLOCK_POSES:
-        return _rnea_rows(robot, q, qd, qdd, with_gravity).T.reshape(lead + (3,))
     tau = np.empty((3, n))
     for lo in range(0, n, BLOCK_POSES):
         hi = min(lo + BLOCK_POSES, n)

@@ -24,11 +24,13 @@ class PieceTable:
     last knot state (a move) or pose (a dwell), (m, 3) each."""
 
     starts: np.ndarray
+    ends: np.ndarray  # each segment's start plus its duration, as the segment reports it
     is_move: np.ndarray
     duration: np.ndarray
     n_pieces: np.ndarray
     piece_off: np.ndarray
     knot_off: np.ndarray
+    n_knots: np.ndarray
     knot_keys: np.ndarray  # complex (K,): segment + 1j * local knot time, every move's knots
     knot_t: np.ndarray  # (P + 1,): the last piece (zeros) stands for a move without pieces
     q: np.ndarray
@@ -44,6 +46,7 @@ class PieceTable:
         dwell (which holds segments[k].q)."""
         m = len(segments)
         starts = np.array([s.t0 for s in segments], dtype=float)
+        ends = starts + np.array([s.duration for s in segments], dtype=float)
         is_move = np.array([p is not None for p in profiles], dtype=bool)
         duration = np.array([float(p.knots[-1]) if p is not None else 0.0 for p in profiles])
         n_pieces = np.array([p.jerk.shape[0] if p is not None else 0 for p in profiles],
@@ -65,16 +68,17 @@ class PieceTable:
 
         knot_t = np.concatenate([p.knots[: p.jerk.shape[0]] for p in moves] + [np.zeros(1)])
 
-        def ends(i: int) -> tuple:
+        def states_at(i: int) -> tuple:
             return tuple(
                 np.array([getattr(p, f)[i] if p is not None else
                           (np.asarray(s.q, dtype=float) if f == "q" else np.zeros(3))
                           for s, p in zip(segments, profiles, strict=True)]).reshape(m, 3)
                 for f in ("q", "qd", "qdd"))
 
-        return PieceTable(starts, is_move, duration, n_pieces, piece_off, knot_off, keys,
+        return PieceTable(starts, ends, is_move, duration, n_pieces, piece_off, knot_off,
+                          n_knots, keys,
                           knot_t, pieces("q"), pieces("qd"), pieces("qdd"), pieces("jerk"),
-                          ends(0), ends(-1))
+                          states_at(0), states_at(-1))
 
     def evaluate(self, ts: np.ndarray, seg: np.ndarray, left: bool) -> tuple:
         """q, qd, qdd, jerk, each (n, 3), at plan times ts (n,) [s], the k-th in segment
@@ -133,14 +137,13 @@ class PieceTable:
         counts = np.ceil(self.duration[moves] / step).astype(np.int64)
         first = np.repeat(np.cumsum(counts) - counts, counts)
         grid = (np.arange(int(counts.sum())) - first) * step
-        n_knots = np.diff(np.r_[self.knot_off, self.knot_keys.size])
         return (np.concatenate([grid, self.knot_keys.imag]),
-                np.concatenate([np.repeat(moves, counts), np.repeat(np.arange(n_knots.size),
-                                                                    n_knots)]))
+                np.concatenate([np.repeat(moves, counts),
+                                np.repeat(np.arange(self.n_knots.size), self.n_knots)]))
 
-    def breakpoints(self, durations: np.ndarray, total: float) -> np.ndarray:
-        """Every segment boundary and every move's knots on the plan's clock, [s]
-        (durations (m,): each segment's, as it reports it)."""
-        move_start = np.repeat(self.starts, np.diff(np.r_[self.knot_off, self.knot_keys.size]))
+    def breakpoints(self, total: float) -> np.ndarray:
+        """Every segment boundary and every move's knots on the plan's clock, [s] (total:
+        the plan's duration)."""
+        move_start = np.repeat(self.starts, self.n_knots)
         return np.unique(np.concatenate([[0.0, total], np.column_stack(
-            [self.starts, self.starts + durations]).ravel(), move_start + self.knot_keys.imag]))
+            [self.starts, self.ends]).ravel(), move_start + self.knot_keys.imag]))

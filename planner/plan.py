@@ -634,15 +634,11 @@ def riveted_verdicts(robot, seq, configs, gun) -> list:
     return out
 
 
-def _max_torques(robot, traj, moves, holes, gun):
+def _max_torques(robot, traj, holes, gun):
     """max |tau_rigid| over the moves (2 ms and every breakpoint) and the dwells, and
     max |tau_total| including the impact torque at the blows' peak force, each (3,), [N m]."""
-    table = traj._table  # the moves' pieces, all evaluated at once
-    if table is not None:
-        q, qd, qdd, _ = table.at_local(*table.move_samples(2e-3))
-    else:
-        states = [m.evaluate(np.r_[np.arange(0.0, m.duration, 2e-3), m.knots]) for m in moves]
-        q, qd, qdd = (np.concatenate([s[i] for s in states]) for i in range(3))
+    table = traj.piece_table  # the moves' pieces (a plan's moves have Profiles), at once
+    q, qd, qdd, _ = table.at_local(*table.move_samples(2e-3))
     rigid = np.abs(inverse_dynamics(robot, q, qd, qdd)).max(axis=0)  # one batched call
     q_h = np.array([h.verdict.q for h in holes])
     e_h = np.array([h.verdict.push_direction for h in holes])
@@ -653,7 +649,7 @@ def _max_torques(robot, traj, moves, holes, gun):
 
 
 def _summary(n_holes, holes, rejected, traj, moves, robot, solve_s, gun) -> PlanSummary:
-    rigid, total = _max_torques(robot, traj, moves, holes, gun)
+    rigid, total = _max_torques(robot, traj, holes, gun)
     motion = float(sum(m.duration for m in moves))
     riveting = float(sum(h.departure_s - h.fire_s for h in holes))
     settling = float(sum(h.fire_s - h.arrival_s for h in holes))

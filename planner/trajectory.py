@@ -160,10 +160,9 @@ class PlanTrajectory:
     @property
     def breakpoints(self) -> np.ndarray:
         """Every segment boundary and every move's breakpoints on the plan's clock, [s]."""
-        table = self._table
+        table = self.piece_table
         if table is not None:
-            durations = np.array([s.duration for s in self.segments], dtype=float)
-            return table.breakpoints(durations, self.duration)
+            return table.breakpoints(self.duration)
         pts = [np.array([0.0, self.duration])]
         for seg in self.segments:
             pts.append(np.array([seg.t0, seg.t0 + seg.duration]))
@@ -172,7 +171,7 @@ class PlanTrajectory:
         return np.unique(np.concatenate(pts))
 
     @cached_property
-    def _table(self) -> PieceTable | None:
+    def piece_table(self) -> PieceTable | None:
         """The segments as one table of pieces (`planner.piece_table`), when every move has
         a Profile (a plan's moves do); else evaluation goes segment by segment."""
         profiles = []
@@ -194,7 +193,7 @@ class PlanTrajectory:
         t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
         order = np.argsort(t, kind="stable")
         ts = t[order]
-        table = self._table
+        table = self.piece_table
         starts = table.starts if table is not None else np.array([s.t0 for s in self.segments])
         # each segment owns a contiguous run of the sorted times
         edges = np.searchsorted(ts, starts, side="right" if left else "left")

@@ -55,7 +55,7 @@ def _times(traj: PlanTrajectory, seed: int) -> np.ndarray:
 
 
 def _assert_same(traj: PlanTrajectory, seed: int = 0) -> None:
-    assert traj._table is not None
+    assert traj.piece_table is not None
     t = _times(traj, seed)
     for left, fn in ((False, traj.evaluate), (True, traj.evaluate_left)):
         for name, a, b in zip(("q", "qd", "qdd", "jerk"), fn(t),
@@ -107,7 +107,7 @@ def test_a_segment_whose_move_has_no_profile_goes_segment_by_segment(flat_ocp_pl
                  for s in traj.segments[:6])
     bare = PlanTrajectory(robot=ROBOT, segments=segs, zeta=traj.zeta)
     same = PlanTrajectory(robot=ROBOT, segments=traj.segments[:6], zeta=traj.zeta)
-    assert bare._table is None and same._table is not None
+    assert bare.piece_table is None and same.piece_table is not None
     t = _times(same, 2)
     for a, b in zip(bare.evaluate(t), same.evaluate(t), strict=True):  # (no left limits)
         np.testing.assert_array_equal(a, b)
@@ -117,8 +117,8 @@ def test_every_moves_own_samples_at_once_are_its_own_evaluation(flat_ocp_plan):
     """`move_samples` + `at_local` (the plan summary's peak torques): each move's np.arange
     grid and knots, evaluated as the move itself does."""
     traj = flat_ocp_plan.trajectory
-    t, seg = traj._table.move_samples(2e-3)
-    got = traj._table.at_local(t, seg)
+    t, seg = traj.piece_table.move_samples(2e-3)
+    got = traj.piece_table.at_local(t, seg)
     moves = [s.move for s in traj.segments if isinstance(s, MoveSegment)]
     want = [m.evaluate(np.r_[np.arange(0.0, m.duration, 2e-3), m.knots]) for m in moves]
     counts = [len(np.arange(0.0, m.duration, 2e-3)) for m in moves]
