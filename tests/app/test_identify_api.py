@@ -153,7 +153,10 @@ def test_service_runs_the_robot_file(calibrated, tmp_path):
         np.testing.assert_allclose(body["stiffness_nm_per_rad"], rf.robot.stiffness)
         assert body["damping_ratio"] == rf.damping_ratio
         assert body["identified_band"]["stiffness_pct"] == rf.band["stiffness_pct"]
-        assert c.get("/readyz").status_code == 200
+        # the map loads in a thread and /readyz is 503 until then: under load that outlasts
+        # the requests above
+        assert c.app.state.service.maps.wait(30)
+        assert c.get("/readyz").status_code == 200, c.get("/readyz").text
 
 
 def test_service_refuses_a_map_of_another_robot_in_one_line(calibrated, tmp_path, monkeypatch,
