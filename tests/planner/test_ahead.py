@@ -89,7 +89,10 @@ def spied(monkeypatch):
 
     monkeypatch.setattr(ahead, "order_planning_ahead", spy)
     monkeypatch.setattr(planner_plan, "plan_budget_s", lambda n: 1.0)
-    planner_plan.start_pool(ROBOT)  # workers with their solvers, before the ordering starts
+    # workers with their solvers before the ordering starts: a pool an earlier test started
+    # without them spends the ordering's budget building them, and plans nothing ahead
+    planner_plan.shutdown_pool()
+    planner_plan.start_pool(ROBOT)
     return seen
 
 
