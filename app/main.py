@@ -47,7 +47,7 @@ from dynamics.robot_file import (
     read_robot_file,
     shipped_map_path,
 )
-from planner import plan as planner_plan
+from planner import leg_pool
 
 logger = logging.getLogger(__name__)
 
@@ -65,7 +65,7 @@ def _configure_logging(level: str) -> None:
 
 def _warm_pool(robot, done: threading.Event) -> None:
     try:
-        planner_plan.start_pool(robot)
+        leg_pool.start_pool(robot)
         logger.info("planner worker processes ready")
     except Exception:  # a cold pool only costs the first large plan time
         logger.exception("could not start the planner's worker processes ahead of time")
@@ -149,7 +149,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             runner.shutdown()
             if warmer.is_alive():  # let it finish, or it starts a pool after the stop
                 warmer.join(timeout=60)
-            planner_plan.shutdown_pool()
+            leg_pool.shutdown_pool()
             store.close()
 
     app = FastAPIOffline(  # /docs and /redoc with the assets the package ships: no CDN

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+import planner.leg_pool as leg_pool
 import planner.plan as plan_module
 from dynamics.robot import paper_robot
 from dynamics.vibration_map import default_map
@@ -49,19 +50,19 @@ NOWHERE = "/nonexistent/rivetplan-solvers"  # a solver directory that is not the
 def capture(pattern: dict, robot, vmap) -> list:
     """The MoveRequests of every leg the plan of `pattern` plans (re-plans included), in order."""
     legs = []
-    original = plan_module.plan_move
+    original = leg_pool.plan_move
 
     def recording(request, backend="ocp"):
         legs.append(request)
         return original(request, backend=backend)
 
-    saved = plan_module.PARALLEL_MIN_LEGS
-    plan_module.plan_move, plan_module.PARALLEL_MIN_LEGS = recording, 10**9  # in process
+    saved = leg_pool.PARALLEL_MIN_LEGS
+    leg_pool.plan_move, leg_pool.PARALLEL_MIN_LEGS = recording, 10**9  # in process
     try:
         plan_module.plan(PlanRequest.for_robot(robot, pattern_from_dict(pattern),
                                                options=PlanOptions(timing="ocp")), robot, vmap)
     finally:
-        plan_module.plan_move, plan_module.PARALLEL_MIN_LEGS = original, saved
+        leg_pool.plan_move, leg_pool.PARALLEL_MIN_LEGS = original, saved
     return legs
 
 

@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from service import grid_pattern  # noqa: E402 -- the service bench's patterns
 
+import planner.leg_pool as leg_pool  # noqa: E402
 import planner.motion.base as motion_base  # noqa: E402
 import planner.motion.fire_lp as fire_lp  # noqa: E402
 import planner.motion.ocp as ocp  # noqa: E402
@@ -57,19 +58,19 @@ def leg_requests(pattern: dict) -> list:
     """The MoveRequests one plan of `pattern` sends to its workers."""
     robot = paper_robot()
     kept: list = []
-    moves = plan_module._moves
+    moves = leg_pool.leg_moves
 
     def spy(requests, *args, **kwargs):
         kept.extend(requests)
         return moves(requests, *args, **kwargs)
 
-    plan_module._moves = spy
+    leg_pool.leg_moves = spy
     try:
         request = PlanRequest.for_robot(robot, pattern_from_dict(pattern))
         plan_module.plan(request, robot, default_map())
     finally:
-        plan_module._moves = moves
-        plan_module.shutdown_pool()
+        leg_pool.leg_moves = moves
+        leg_pool.shutdown_pool()
     return kept
 
 

@@ -26,8 +26,9 @@ from service import grid_pattern  # noqa: E402 -- the service bench's patterns
 from app.store import decode_trajectory, encode_trajectory  # noqa: E402
 from dynamics.robot import paper_robot  # noqa: E402
 from dynamics.vibration_map import default_map  # noqa: E402
+from planner.leg_pool import shutdown_pool  # noqa: E402
 from planner.pattern import pattern_from_dict  # noqa: E402
-from planner.plan import plan, shutdown_pool  # noqa: E402
+from planner.plan import plan  # noqa: E402
 from planner.request import PlanRequest  # noqa: E402
 
 

@@ -60,9 +60,9 @@ def test_health_and_readiness(client):
 
 
 def test_readiness_waits_for_the_planner_workers(tmp_path, map_file):
-    from planner import plan as planner_plan
+    from planner import leg_pool
 
-    planner_plan.shutdown_pool()
+    leg_pool.shutdown_pool()
     with make_client(tmp_path, map_file, warm_pool=True) as c:
         c.app.state.service.maps.wait(30)
         state = c.app.state.service
@@ -70,9 +70,9 @@ def test_readiness_waits_for_the_planner_workers(tmp_path, map_file):
             error_of(c.get("/readyz"), 503, "not_ready")
         assert state.workers_ready.wait(120)
         assert c.get("/readyz").json() == {"status": "ready"}
-        pool = planner_plan._POOL
+        pool = leg_pool._POOL
         assert pool is not None and len(pool._processes) == pool._max_workers
-    assert planner_plan._POOL is None  # shutdown stops the workers
+    assert leg_pool._POOL is None  # shutdown stops the workers
 
 
 def test_readiness_is_503_when_the_map_cannot_be_loaded(tmp_path):

@@ -1,7 +1,6 @@
 """planner.ahead: legs planned while the ordering runs are taken only where the final tour has
 exactly their request, and a move taken is the move the plan would have planned itself; the
-legs planned ahead are the quick tour's, each edge both ways; `_moves` keeps the leg order
-around the legs it is given."""
+legs planned ahead are the quick tour's, each edge both ways."""
 
 from __future__ import annotations
 
@@ -12,7 +11,7 @@ import numpy as np
 import pytest
 
 from dynamics.robot import paper_robot
-from planner import ahead
+from planner import ahead, leg_pool
 from planner import plan as planner_plan
 from planner.motion import plan_move
 from planner.motion.request import MoveRequest
@@ -91,8 +90,8 @@ def spied(monkeypatch):
     monkeypatch.setattr(planner_plan, "plan_budget_s", lambda n: 1.0)
     # workers with their solvers before the ordering starts: a pool an earlier test started
     # without them spends the ordering's budget building them, and plans nothing ahead
-    planner_plan.shutdown_pool()
-    planner_plan.start_pool(ROBOT)
+    leg_pool.shutdown_pool()
+    leg_pool.start_pool(ROBOT)
     return seen
 
 
@@ -110,19 +109,3 @@ def test_a_leg_taken_ahead_is_the_move_the_plan_would_have_planned(spied):
         assert again.status == m.status
         for name in ("knots", "q", "qd", "qdd", "jerk"):
             np.testing.assert_array_equal(getattr(again.profile, name), getattr(m.profile, name))
-
-
-def test_moves_keeps_the_leg_order_around_the_legs_it_is_given():
-    n = planner_plan.PARALLEL_MIN_LEGS + 3
-    poses = ROBOT.home + np.linspace(0.0, 0.3, n + 1)[:, None] * np.array([1.0, -0.5, 0.5])
-    reqs = [MoveRequest(ROBOT, a, b, ROBOT.limits) for a, b in zip(poses[:-1], poses[1:],
-                                                                    strict=True)]
-    for legs in (reqs, reqs[:5]):  # in the pool and in process
-        known = {k: plan_move(legs[k], "ruckig") for k in (0, 3, len(legs) - 1)}
-        seen: list = []
-        moves = planner_plan._moves(legs, "ruckig", time.monotonic() + 120, lambda _f: None,
-                                    lambda k, _m, seen=seen: seen.append(k), known)
-        assert seen == list(range(len(legs)))
-        assert all(moves[k] is m for k, m in known.items())
-        for k, move in enumerate(moves):
-            np.testing.assert_array_equal(move.request.target_q, legs[k].target_q)

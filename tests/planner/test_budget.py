@@ -140,9 +140,9 @@ def test_cancelled_generations():
 
 @pytest.mark.exclusive
 def test_a_timed_out_plan_frees_the_worker_pool_within_1_s():
-    from planner import plan as planner_plan
+    from planner import leg_pool
 
-    planner_plan.start_pool(ROBOT)
+    leg_pool.start_pool(ROBOT)
     try:
         req = PlanRequest.for_robot(ROBOT, _grid(120), options=PlanOptions(
             timing="ocp", time_limit_s=0.4, ordering="as_given"))
@@ -151,11 +151,11 @@ def test_a_timed_out_plan_frees_the_worker_pool_within_1_s():
             plan(req, ROBOT)
         stopped = time.perf_counter() - t0
         assert stopped < 0.4 + 1.0
-        pool = planner_plan._pool()
+        pool = leg_pool.pool()
         n = pool._max_workers or 1
         t1 = time.perf_counter()
         for f in [pool.submit(math.sqrt, 4.0) for _ in range(4 * n)]:
             assert f.result(timeout=5) == 2.0
         assert time.perf_counter() - t1 < 1.0  # nothing of the old plan runs on
     finally:
-        planner_plan.shutdown_pool()
+        leg_pool.shutdown_pool()

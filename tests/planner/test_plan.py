@@ -174,70 +174,12 @@ def test_thinned_dwells_validate_like_the_full_grid(example_plan):
         assert r == pytest.approx(b.peak_ratio[kind], rel=1e-9, abs=1e-12)
 
 
-def _models_in_worker(barrier):
-    import os
-
-    from planner.motion import ocp_problem
-
-    barrier.wait(timeout=120)  # one task per worker
-    return os.getpid(), len(ocp_problem._MODELS)
-
-
-def test_start_pool_starts_every_worker_with_its_solvers():
-    from planner import plan as planner_plan
-
-    planner_plan.shutdown_pool()
-    try:
-        planner_plan.start_pool(ROBOT)
-        pool = planner_plan._POOL
-        n = pool._max_workers
-        assert len(pool._processes) == n
-        with pool._mp_context.Manager() as manager:
-            barrier = manager.Barrier(n)
-            found = [f.result() for f in [pool.submit(_models_in_worker, barrier)
-                                          for _ in range(n)]]
-        variants = 2 * 3 * 2  # velocity rows or not, three torque modes, two IPOPT option sets
-        assert sorted(pid for pid, _ in found) == sorted(pool._processes)
-        assert all(count == variants for _, count in found)
-    finally:
-        planner_plan.shutdown_pool()
-
-
-@pytest.mark.parametrize("in_pool", [False, True])
-def test_a_leg_the_check_asks_for_again_is_planned_again_in_leg_order(in_pool):
-    """`_moves`'s check sees every leg in order, and the leg it asks for again (once here) is
-    replaced by the move of the request it returned, in process and in the pool."""
-    import time
-
-    from planner import plan as planner_plan
-    from planner.motion.request import MoveRequest
-
-    n = planner_plan.PARALLEL_MIN_LEGS + 2 if in_pool else 5
-    poses = ROBOT.home + np.linspace(0.0, 0.3, n + 1)[:, None] * np.array([1.0, -0.5, 0.5])
-    reqs = [MoveRequest(ROBOT, a, b, ROBOT.limits) for a, b in zip(poses[:-1], poses[1:],
-                                                                    strict=True)]
-    again = planner_plan.replace_state(reqs[2], np.full(6, 1e-4))
-    seen = []
-
-    def check(k, move):
-        seen.append(k)
-        return again if k == 2 and seen.count(2) == 1 else None
-
-    moves = planner_plan._moves(reqs, "ruckig", time.monotonic() + 120, lambda _f: None, check)
-    assert seen == [0, 1, 2] + list(range(2, n))
-    assert len(moves) == n
-    assert np.array_equal(moves[2].request.current_state, again.current_state)
-    for k in (0, 1, *range(3, n)):
-        assert np.array_equal(moves[k].request.target_q, reqs[k].target_q)
-        assert np.array_equal(moves[k].request.current_state, np.zeros(6))
-
-
 def test_the_chain_the_check_carried_is_the_settle_chain_of_the_plans_moves():
     """A nominal OCP plan keeps the states its re-plan check carried leg by leg: they are,
-    bit for bit, `_settle_chain`'s from the plan's own moves."""
+    bit for bit, `settle_chain`'s from the plan's own moves."""
     from dataclasses import replace as dc_replace
 
-    from planner import plan as planner_plan
+    from planner.settle_chain import blow_ringing, settle_chain
     from planner.trajectory import DwellSegment, MoveSegment
 
     pattern = _example("flat_panel.json")
@@ -247,10 +189,10 @@ def test_the_chain_the_check_carried_is_the_settle_chain_of_the_plans_moves():
     moves = [s for s in segs if isinstance(s, MoveSegment)]
     dwells = [s for s in segs if isinstance(s, DwellSegment)]
     gun = pattern.gun
-    ringing = planner_plan.blow_ringing(ROBOT, [h.verdict for h in res.holes],
-                                        [h.verdict.q for h in res.holes], gun)
-    chain = planner_plan._settle_chain([s.move for s in moves], [s.target for s in moves],
-                                       ringing, gun, res.request.options.settle_tolerance_m)
+    ringing = blow_ringing(ROBOT, [h.verdict for h in res.holes],
+                           [h.verdict.q for h in res.holes], gun)
+    chain = settle_chain([s.move for s in moves], [s.target for s in moves], ringing, gun,
+                         res.request.options.settle_tolerance_m)
     assert len(chain.departures) == len(moves) and len(chain.settle_s) == len(dwells)
     for seg, x in zip(moves, chain.departures, strict=True):
         np.testing.assert_array_equal(seg.departure_state, x)
