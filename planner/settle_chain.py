@@ -22,6 +22,7 @@ from planner.motion.request import MoveRequest
 REPLAN_ABOVE_S = 0.01  # [s] a leg is planned again when its true departure makes the arm wait
 # longer than planned by more than this
 
+
 def blow_ringing(robot, seq, configs, gun) -> np.ndarray:
     """The state (d, d') each hole's blow train leaves at its end, from rest: (n, 6)."""
     if not seq:
