@@ -152,9 +152,9 @@ def plan(
         # the true departure states are carried in leg order as the moves come in, and a leg
         # whose true departure makes the arm wait longer than planned is planned again from
         # it, while the pool goes on with the later legs
+        nominal = opts.cancel_ringing and opts.timing == "ocp" and band is None
         moves = leg_pool.leg_moves(requests, opts.timing, deadline, progress,
-                       carry.check if (opts.cancel_ringing and opts.timing == "ocp"
-                                       and band is None) else None, known)
+                                   carry.check if nominal else None, known)
         chain = carry.chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
         replanned = carry.replanned
         if opts.robust is not None:  # fire when the band's worst case is below tolerance
