@@ -155,7 +155,7 @@ def plan(
         nominal = opts.cancel_ringing and opts.timing == "ocp" and band is None
         moves = leg_pool.leg_moves(requests, opts.timing, deadline, progress,
                                    carry.check if nominal else None, known)
-        chain = carry.chain(moves, targets, ringing, gun, opts.settle_tolerance_m)
+        chain = carry.chain(moves)
         replanned = carry.replanned
         if opts.robust is not None:  # fire when the band's worst case is below tolerance
             zetas, stiff = opts.robust.firing_models(robot, gun.damping_ratio)

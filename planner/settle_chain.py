@@ -142,9 +142,9 @@ class Replanner:
         if settle is not None:
             self.kept.settle_s.append(settle)
 
-    def chain(self, moves, targets, ringing, gun, tolerance) -> SettleChain:
+    def chain(self, moves) -> SettleChain:
         """`settle_chain` of the moves it accepted: the states it carried (the same
         computation, leg by leg), unless a leg never settles."""
         if self.whole and len(self.kept.arrivals) == len(moves):
             return self.kept
-        return settle_chain(moves, targets, ringing, gun, tolerance)
+        return settle_chain(moves, self.targets, self.ringing, self.gun, self.tolerance)
